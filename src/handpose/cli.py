@@ -1,0 +1,196 @@
+"""Command-line interface: ``handpose solve``, ``handpose objects``.
+
+Exit codes: 0 success; 2 bad input (one ``error: ...`` line on stderr); 3 a valid request
+that cannot be realized (the JSON is still written). Anything else is a bug.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import warnings
+from pathlib import Path
+from typing import Any, NoReturn
+
+EXIT_OK, EXIT_INPUT, EXIT_UNREALIZED = 0, 2, 3
+
+# options whose values may start with '-' (negative coordinates)
+_SIGNED_VALUE_OPTIONS = ("--contacts", "--posture", "--mu")
+_NUMBER_START = re.compile(r"^-[\d.]")
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line and exit with code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"error: {message} (see '{self.prog} --help')\n")
+        sys.exit(EXIT_INPUT)
+
+
+def _join_signed_values(argv: list[str]) -> list[str]:
+    """Let ``--contacts -0.02,0,0;...`` work like ``--contacts=-0.02,0,0;...``."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a in _SIGNED_VALUE_OPTIONS and i + 1 < len(argv) and _NUMBER_START.match(argv[i + 1]):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
+def _add_inputs(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", nargs="?", metavar="SCENE.toml", help="scene file (flags override it)")
+    p.add_argument("--object", metavar="PATH|NAME", help="mesh file, object TOML or shipped name")
+    p.add_argument("--scale", type=float, metavar="S", help="mesh units -> metres (0.001 for mm)")
+    mass = p.add_mutually_exclusive_group()
+    mass.add_argument("--mass", type=float, metavar="KG", help="object mass [kg]")
+    mass.add_argument(
+        "--density",
+        type=float,
+        metavar="KG_M3",
+        help="uniform density [kg/m^3] (default 1000 when no mass is known)",
+    )
+    p.add_argument(
+        "--contacts", metavar="'x,y,z;x,y,z;x,y,z'", help="contact points in the mesh frame after scaling [m]"
+    )
+    p.add_argument(
+        "--posture", metavar="PHI,THETA", help="evaluate at the paper's angles [deg] instead of optimizing"
+    )
+    p.add_argument("--gravity", type=float, metavar="G", help="gravity [m/s^2] (default 9.81)")
+    p.add_argument(
+        "--method",
+        choices=("closed_form", "numeric"),
+        help="frictionless optimum: the theorem (default) or a numeric search",
+    )
+    p.add_argument("--hand", metavar="NAME|none", help="hand to realize the grasp (default none)")
+    p.add_argument("--title", help="a name for the scene")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the CLI's argument parser."""
+    from . import __version__
+
+    parser = _Parser(
+        prog="handpose",
+        description="The object posture that minimizes grasp contact forces (Ito et al. 2009).",
+    )
+    parser.add_argument("--version", action="version", version=f"handpose {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    solve = sub.add_parser(
+        "solve",
+        help="optimal posture, forces (and hand) for a grasp",
+        description="Optimal posture, contact forces and hand for a grasp.",
+    )
+    _add_inputs(solve)
+    solve.add_argument("--json", metavar="PATH|-", help="write the JSON result ('-' for stdout)")
+    solve.add_argument("--quiet", action="store_true", help="print no summary")
+
+    sub.add_parser("objects", help="list the shipped objects", description="List the shipped objects.")
+    return parser
+
+
+def _scene_from_args(args: argparse.Namespace) -> Any:
+    from .objects import parse_points
+    from .scene import Scene, load_scene, parse_posture
+
+    scene = load_scene(args.scene) if args.scene else Scene()
+    contacts = parse_points(args.contacts, "--contacts") if args.contacts is not None else None
+    posture = parse_posture(args.posture) if args.posture is not None else None
+    return scene.override(
+        object=args.object,
+        scale=args.scale,
+        mass=args.mass,
+        density=args.density,
+        contacts=contacts,
+        posture=posture,
+        gravity=args.gravity,
+        method=args.method,
+        hand=args.hand,
+        title=args.title,
+    )
+
+
+def _check_output(path: str | None, what: str) -> None:
+    """Fail early, before solving, when an output file cannot be written."""
+    from .exceptions import OutputError
+
+    if path is None or path == "-":
+        return
+    p = Path(path)
+    folder = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise OutputError(f"cannot write {what} '{p}': it is a directory")
+    if not folder.is_dir():
+        raise OutputError(f"cannot write {what} '{p}': directory '{folder}' does not exist")
+    if not os.access(folder, os.W_OK):
+        raise OutputError(f"cannot write {what} '{p}': directory '{folder}' is not writable")
+
+
+def _cmd_solve(args: argparse.Namespace) -> int:
+    from ._io import write_atomic
+    from .pipeline import solve
+    from .report import summary, to_json
+
+    _check_output(args.json, "the JSON")
+    scene = _scene_from_args(args)
+    sol = solve(scene)
+    if args.json == "-":
+        sys.stdout.write(to_json(sol))
+    else:
+        if args.json:
+            write_atomic(args.json, to_json(sol))
+        if not args.quiet:
+            sys.stdout.write(summary(sol))
+    if not sol.realized:
+        sys.stderr.write(f"error: not realized: {sol.reason}\n")
+        return EXIT_UNREALIZED
+    return EXIT_OK
+
+
+def _cmd_objects(args: argparse.Namespace) -> int:
+    from ._io import read_toml
+    from ._resources import data_dir
+    from .objects import shipped_objects
+
+    for name in shipped_objects():
+        desc = read_toml(data_dir("objects") / f"{name}.toml")
+        print(f"{name:<10} {desc.get('description', '')}")
+    return EXIT_OK
+
+
+def _show_warning(
+    message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: str | None = None
+) -> None:
+    sys.stderr.write(f"warning: {message}\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; return the exit code."""
+    from .exceptions import HandposeError
+
+    parser = build_parser()
+    args = parser.parse_args(_join_signed_values(list(sys.argv[1:] if argv is None else argv)))
+    if args.command is None:
+        parser.print_help()
+        return EXIT_INPUT
+    commands = {"solve": _cmd_solve, "objects": _cmd_objects}
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = _show_warning
+        try:
+            return commands[args.command](args)
+        except HandposeError as err:
+            text = " ".join(str(err).split())
+            sys.stderr.write(f"error: {text}\n")
+            return err.exit_code
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,279 @@
+"""The object posture: which way gravity points in the object frame.
+
+The paper's theorem (Sec. 5): with contacts that push or pull in any direction, the least
+``V = ||F||^2`` is reached when the COM and the contact centroid lie on one vertical line,
+the centroid above the COM. For n contacts it is ``V* = (Mg)^2 / n`` with every contact
+carrying ``Mg u / n``. This module gives that closed form, an independent numeric
+minimizer over the paper's angles (phi, theta), and the evaluation at a given posture.
+
+Conventions: u is the direction the contacts push the object (opposite to gravity) in the
+mesh frame, ``u = (cos(theta) sin(phi), sin(theta) sin(phi), cos(phi))`` with phi in
+[0, pi] and theta in (-pi, pi]. The world has gravity along -Z; the rotation taking the
+mesh frame to the world is the smallest one taking u to +Z (so the mesh as loaded, u = +Z,
+is not turned at all; for u = -Z it is a half turn about the mesh's X axis). Any further
+turn about the vertical gives the same forces.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .exceptions import InputError
+from .grasp import Grasp, rotation_between
+from .tolerances import tol
+
+UP = np.array([0.0, 0.0, 1.0])
+STANDARD_GRAVITY = 9.81  # [m/s^2]
+
+
+def _readonly(a: Any) -> np.ndarray:
+    arr = np.array(a, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+def direction_from_angles(phi: float, theta: float) -> np.ndarray:
+    """Return the unit push direction u for the paper's angles (eq. 8-10) [rad]."""
+    return np.array([math.cos(theta) * math.sin(phi), math.sin(theta) * math.sin(phi), math.cos(phi)])
+
+
+def angles_of(u: np.ndarray) -> tuple[float, float]:
+    """Return (phi, theta) of a push direction: phi in [0, pi], theta in (-pi, pi].
+
+    theta is 0 when u is parallel to Z (it is undefined there).
+    """
+    u = np.asarray(u, dtype=float)
+    u = u / np.linalg.norm(u)
+    rho = math.hypot(u[0], u[1])
+    phi = math.atan2(rho, u[2])
+    theta = math.atan2(u[1], u[0]) if rho > tol.vertical else 0.0
+    if theta == -math.pi:
+        theta = math.pi
+    return phi, theta
+
+
+def rotation_to_world(u: np.ndarray) -> np.ndarray:
+    """Return the rotation mesh -> world for push direction u: smallest turn taking u to +Z.
+
+    Then ``R @ (-u) = (0, 0, -1)``: gravity points down in the world.
+    """
+    u = np.asarray(u, dtype=float)
+    return rotation_between(u / np.linalg.norm(u), UP)
+
+
+def check_gravity(g: Any) -> float:
+    """Return g as a float, refusing non-positive or non-finite values."""
+    try:
+        v = float(g)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"gravity must be a number, got {g!r}") from err
+    if not math.isfinite(v) or v <= 0:
+        raise InputError(f"gravity must be positive and finite [m/s^2], got {g!r}")
+    return v
+
+
+def check_angles(phi: float, theta: float) -> tuple[float, float]:
+    """Check the paper's angles [rad]: phi in [0, pi], theta in [-pi, pi].
+
+    Raises:
+        InputError: an angle is not finite or outside its range.
+    """
+    phi, theta = float(phi), float(theta)
+    eps = 1e-12
+    if not (math.isfinite(phi) and -eps <= phi <= math.pi + eps):
+        raise InputError(f"posture phi must be in [0, 180] degrees, got {math.degrees(phi):.6g}")
+    if not (math.isfinite(theta) and -math.pi - eps <= theta <= math.pi + eps):
+        raise InputError(f"posture theta must be in [-180, 180] degrees, got {math.degrees(theta):.6g}")
+    return min(max(phi, 0.0), math.pi), theta
+
+
+@dataclass(frozen=True)
+class FrictionDetails:
+    """What the friction model adds to a posture (see :mod:`handpose.friction`).
+
+    Attributes:
+        mu: (n,) friction coefficients.
+        frictionless_cost: the paper's optimum (Mg)^2 / n [N^2].
+        frictionless_direction: (3,) the paper's optimal push direction.
+        angle_to_frictionless: angle between this posture's u and the paper's [rad].
+        feasible_fraction: share of all gravity directions where the grasp can hold.
+        normal_forces: (n,) normal force of each contact [N] (pushes are positive).
+        friction_usage: (n,) ``|f_t| / (mu f_n)`` of each contact (0 when f_n = 0).
+        reason: why no posture is feasible, or None.
+    """
+
+    mu: np.ndarray
+    frictionless_cost: float
+    frictionless_direction: np.ndarray
+    angle_to_frictionless: float
+    feasible_fraction: float
+    normal_forces: np.ndarray
+    friction_usage: np.ndarray
+    reason: str | None = None
+
+
+@dataclass(frozen=True)
+class PostureResult:
+    """A posture of the grasped object and the contact forces holding it there.
+
+    Attributes:
+        mode: ``"optimal"`` or ``"given"``.
+        model: ``"frictionless"`` (the paper's) or ``"friction"``.
+        method: how it was found: ``"closed_form"``, ``"numeric"`` or ``"given"``.
+        feasible: whether a force distribution holds the object there.
+        gravity: gravity magnitude [m/s^2].
+        gravity_direction: (3,) unit gravity direction in the mesh frame (= -u).
+        phi: paper angle of u [rad], in [0, pi].
+        theta: paper azimuth of u [rad], in (-pi, pi].
+        rotation: (3, 3) mesh -> world, ``rotation @ gravity_direction = (0, 0, -1)``.
+        cost: V = ||F||^2 of the forces [N^2].
+        cost_as_loaded: the same model's V with gravity along the mesh's -Z [N^2].
+        forces: (n, 3) force each contact applies to the object, mesh axes [N].
+        contact_forces: (n, 3) the same in the contact frames (Z = outward normal) [N].
+        note: a remark for the user (e.g. every posture is optimal), or None.
+        friction: the friction model's extra results, or None.
+        grasp: the grasp this posture belongs to.
+    """
+
+    mode: str
+    model: str
+    method: str
+    feasible: bool
+    gravity: float
+    gravity_direction: np.ndarray
+    phi: float
+    theta: float
+    rotation: np.ndarray
+    cost: float
+    cost_as_loaded: float
+    forces: np.ndarray
+    contact_forces: np.ndarray
+    note: str | None = None
+    friction: FrictionDetails | None = None
+    grasp: Grasp | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def push_direction(self) -> np.ndarray:
+        """(3,) u = -gravity_direction, the direction the contacts push the object."""
+        return -self.gravity_direction
+
+    def residual(self) -> float:
+        """Return the force/torque imbalance of the forces against gravity [N, N m]."""
+        if self.grasp is None:
+            raise InputError("this result carries no grasp to check against")
+        return self.grasp.residual(self.forces, self.push_direction, self.gravity)
+
+
+def frictionless_result(
+    grasp: Grasp, u: np.ndarray, g: float, *, mode: str, method: str, note: str | None = None
+) -> PostureResult:
+    """Return the paper's minimum-norm forces and cost with the object held at push dir u."""
+    u = np.asarray(u, dtype=float)
+    u = u / np.linalg.norm(u)
+    forces = grasp.forces(u, g)
+    phi, theta = angles_of(u)
+    return PostureResult(
+        mode=mode,
+        model="frictionless",
+        method=method,
+        feasible=True,
+        gravity=g,
+        gravity_direction=_readonly(-u),
+        phi=phi,
+        theta=theta,
+        rotation=_readonly(rotation_to_world(u)),
+        cost=grasp.cost(u, g),
+        cost_as_loaded=grasp.cost(UP, g),
+        forces=_readonly(forces),
+        contact_forces=_readonly(grasp.contact_frame_forces(forces)),
+        note=note,
+        grasp=grasp,
+    )
+
+
+def closed_form_direction(grasp: Grasp) -> tuple[np.ndarray, str | None]:
+    """Return the theorem's optimal push direction u* and a note (or None).
+
+    u* points from the COM to the contact centroid. If they coincide, every posture is
+    optimal and the object is kept as loaded (u = +Z).
+    """
+    d = grasp.contacts.centroid - np.asarray(grasp.object.com)
+    nd = float(np.linalg.norm(d))
+    if nd <= tol.centroid_on_com * grasp.object.size:
+        return UP.copy(), "the contact centroid is at the COM: every posture is optimal"
+    return d / nd, None
+
+
+def numeric_direction(grasp: Grasp, g: float = STANDARD_GRAVITY) -> np.ndarray:
+    """Return the push direction minimizing V found numerically over (phi, theta).
+
+    Independent of the theorem: a grid over the sphere, then BFGS with the exact gradient
+    from the best grid points. The sign is chosen with the centroid above the COM (V is
+    even in u).
+    """
+    from scipy.optimize import minimize
+
+    Q = grasp.cost_matrix(g)
+    scale = float(np.trace(Q))
+
+    def f(x: np.ndarray) -> tuple[float, np.ndarray]:
+        phi, theta = x
+        u = direction_from_angles(phi, theta)
+        du_dphi = np.array([math.cos(theta) * math.cos(phi), math.sin(theta) * math.cos(phi), -math.sin(phi)])
+        du_dtheta = np.array([-math.sin(theta) * math.sin(phi), math.cos(theta) * math.sin(phi), 0.0])
+        Qu = Q @ u
+        return float(u @ Qu) / scale, np.array([2 * Qu @ du_dphi, 2 * Qu @ du_dtheta]) / scale
+
+    phis = np.linspace(0.0, math.pi / 2, 7)  # V(u) = V(-u): half the sphere suffices
+    thetas = np.linspace(-math.pi, math.pi, 12, endpoint=False)
+    starts = sorted((f(np.array([p, t]))[0], p, t) for p in phis for t in thetas)[:4]
+    best = None
+    for _, p, t in starts:
+        res = minimize(f, np.array([p, t]), jac=True, method="BFGS", options={"gtol": 1e-13})
+        if best is None or res.fun < best.fun:
+            best = res
+    u = direction_from_angles(*best.x)
+    d = grasp.contacts.centroid - np.asarray(grasp.object.com)
+    if u @ d < 0:
+        u = -u
+    return u / np.linalg.norm(u)
+
+
+def optimal_posture(grasp: Grasp, g: float = STANDARD_GRAVITY, method: str = "closed_form") -> PostureResult:
+    """Return the posture minimizing ||F||^2 for contacts that push or pull (the paper).
+
+    Args:
+        grasp: the grasp.
+        g: gravity magnitude [m/s^2].
+        method: ``"closed_form"`` (the theorem) or ``"numeric"`` (independent minimizer).
+
+    Returns:
+        The optimal posture, with the minimum-norm forces there.
+
+    Raises:
+        InputError: unknown method or bad gravity.
+    """
+    g = check_gravity(g)
+    if method == "closed_form":
+        u, note = closed_form_direction(grasp)
+    elif method == "numeric":
+        u, note = numeric_direction(grasp, g), None
+    else:
+        raise InputError(f"unknown posture method '{method}'; known: closed_form, numeric")
+    return frictionless_result(grasp, u, g, mode="optimal", method=method, note=note)
+
+
+def evaluate_posture(grasp: Grasp, phi: float, theta: float, g: float = STANDARD_GRAVITY) -> PostureResult:
+    """Return the minimum-norm forces and cost with the object held at (phi, theta) [rad].
+
+    Raises:
+        InputError: an angle out of range, or bad gravity.
+    """
+    g = check_gravity(g)
+    phi, theta = check_angles(phi, theta)
+    u = direction_from_angles(phi, theta)
+    return frictionless_result(grasp, u, g, mode="given", method="given")

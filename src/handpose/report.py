@@ -1,0 +1,207 @@
+"""Results as the JSON document (schema 1) and as a short readable summary."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .pipeline import Solution
+
+SCHEMA_VERSION = 1
+UNITS = {"length": "m", "mass": "kg", "force": "N", "angle": "rad"}
+
+
+def _list(a: Any) -> Any:
+    return (np.asarray(a, dtype=float) + 0.0).tolist()  # + 0.0 turns -0.0 into 0.0
+
+
+def _opt(x: float | None) -> float | None:
+    return None if x is None else float(x)
+
+
+def to_dict(sol: Solution) -> dict[str, Any]:
+    """Return the solution as the schema-1 JSON document (plain Python types)."""
+    from . import __version__
+
+    obj, contacts, post = sol.object, sol.contacts, sol.posture
+    world = np.asarray(post.forces) @ np.asarray(post.rotation).T
+    posture: dict[str, Any] = {
+        "mode": post.mode,
+        "model": post.model,
+        "method": post.method,
+        "feasible": bool(post.feasible),
+        "gravity_direction": _list(post.gravity_direction),
+        "phi": float(post.phi),
+        "theta": float(post.theta),
+        "rotation": _list(post.rotation),
+        "cost": _opt(post.cost),
+        "cost_as_loaded": _opt(post.cost_as_loaded),
+        "contact_centroid": _list(contacts.centroid),
+        "note": post.note,
+    }
+    if post.friction is not None:
+        fr = post.friction
+        posture.update(
+            {
+                "mu": _list(fr.mu),
+                "frictionless_cost": float(fr.frictionless_cost),
+                "frictionless_gravity_direction": _list(-np.asarray(fr.frictionless_direction)),
+                "angle_to_frictionless": _opt(fr.angle_to_frictionless),
+                "feasible_fraction": float(fr.feasible_fraction),
+                "reason": fr.reason,
+            }
+        )
+    forces = []
+    for k in range(len(contacts)):
+        entry: dict[str, Any] = {
+            "contact_frame": _list(post.contact_forces[k]),
+            "object_frame": _list(post.forces[k]),
+            "world_frame": _list(world[k]),
+            "magnitude": float(np.linalg.norm(post.forces[k])),
+        }
+        if post.friction is not None:
+            entry["normal_force"] = float(post.friction.normal_forces[k])
+            entry["friction_usage"] = float(post.friction.friction_usage[k])
+        forces.append(entry)
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "handpose_version": __version__,
+        "title": sol.scene.title or obj.name,
+        "units": dict(UNITS),
+        "gravity": float(post.gravity),
+        "object": {
+            "name": obj.name,
+            "source": obj.source,
+            "scale": obj.scale,
+            "mass": obj.mass,
+            "density": obj.density,
+            "mass_source": obj.mass_source,
+            "volume": obj.volume,
+            "size": obj.size,
+            "com": _list(obj.com),
+            "inertia": _list(obj.inertia),
+            "convex": obj.convex,
+            "watertight": obj.watertight,
+            "hull_vertices": int(len(obj.hull.vertices)),
+            "hull_faces": int(len(obj.hull.faces)),
+        },
+        "contacts": [
+            {
+                "requested": _list(contacts.requested[k]),
+                "position": _list(contacts.positions[k]),
+                "normal": _list(contacts.normals[k]),
+                "projection_distance": float(contacts.distances[k]),
+                "frame": _list(contacts.frames[k]),
+            }
+            for k in range(len(contacts))
+        ],
+        "posture": posture,
+        "forces": forces,
+        "hand": None if sol.hand is None else sol.hand.to_dict(),
+        "realized": sol.realized,
+        "reason": sol.reason,
+    }
+
+
+def to_json(sol: Solution) -> str:
+    """Return the schema-1 JSON text (no NaN or infinity: absent values are null)."""
+    return dumps(to_dict(sol)) + "\n"
+
+
+def dumps(value: Any, indent: int = 2, _level: int = 0) -> str:
+    """Return JSON text with objects indented and numeric arrays kept on one line."""
+    pad = " " * (indent * (_level + 1))
+    end = " " * (indent * _level)
+    if isinstance(value, dict):
+        if not value:
+            return "{}"
+        items = [f"{pad}{json.dumps(str(k))}: {dumps(v, indent, _level + 1)}" for k, v in value.items()]
+        return "{\n" + ",\n".join(items) + "\n" + end + "}"
+    if isinstance(value, list) and not _numeric(value):
+        if not value:
+            return "[]"
+        items = [f"{pad}{dumps(v, indent, _level + 1)}" for v in value]
+        return "[\n" + ",\n".join(items) + "\n" + end + "]"
+    return json.dumps(value, allow_nan=False, separators=(", ", ": "))
+
+
+def _numeric(value: list[Any]) -> bool:
+    return all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) or isinstance(v, list) and _numeric(v)
+        for v in value
+    )
+
+
+def _vec(v: Any, fmt: str = "{:+.4f}") -> str:
+    return "(" + ", ".join(fmt.format(x) for x in np.asarray(v, dtype=float)) + ")"
+
+
+def summary(sol: Solution) -> str:
+    """Return a short readable summary of a solution."""
+    obj, contacts, post = sol.object, sol.contacts, sol.posture
+    lines = []
+    title = f" - {sol.scene.title}" if sol.scene.title else ""
+    lines.append(f"handpose{title}")
+    lines.append(
+        f"object    {obj.name}: {obj.mass:.4g} kg ({obj.mass_source}"
+        + (f" {obj.density:.4g} kg/m^3" if obj.mass_source != "mass" else "")
+        + f"), {obj.size * 100:.3g} cm across, COM {_vec(obj.com * 1000, '{:+.2f}')} mm"
+    )
+    lines.append(
+        f"contacts  {len(contacts)}, moved onto the surface by at most "
+        f"{contacts.distances.max() * 1000:.3f} mm; centroid {_vec(contacts.centroid * 1000, '{:+.2f}')} mm"
+    )
+    how = "optimal" if post.mode == "optimal" else "given"
+    method = post.method.replace("_", " ")
+    lines.append(
+        f"posture   {how} ({post.model}, {method}): phi {math.degrees(post.phi):.3f} deg, "
+        f"theta {math.degrees(post.theta):.3f} deg; gravity in the mesh frame "
+        f"{_vec(post.gravity_direction)}"
+    )
+    if post.feasible and post.cost is not None:
+        rel = (post.cost / post.cost_as_loaded - 1) * 100 if post.cost_as_loaded else float("nan")
+        loaded = (
+            f"{post.cost_as_loaded:.6g} N^2"
+            if post.cost_as_loaded is not None and math.isfinite(post.cost_as_loaded)
+            else "infeasible"
+        )
+        extra = f", {rel:+.1f} %" if math.isfinite(rel) else ""
+        lines.append(f"cost      V = {post.cost:.6g} N^2 (as loaded {loaded}{extra})")
+    if post.friction is not None:
+        fr = post.friction
+        if post.feasible:
+            angle = math.degrees(fr.angle_to_frictionless)
+            lines.append(
+                f"friction  mu {_mu_text(fr.mu)}: V / paper's (Mg)^2/n = "
+                f"{post.cost / fr.frictionless_cost:.4f}; {angle:.2f} deg from the paper's posture; "
+                f"feasible on {fr.feasible_fraction * 100:.3g} % of directions"
+            )
+        else:
+            lines.append(f"friction  mu {_mu_text(fr.mu)}: no feasible posture: {fr.reason}")
+    if post.note:
+        lines.append(f"note      {post.note}")
+    if post.feasible:
+        lines.append(
+            "forces [N] on the object   contact frame (X, Y, Z=normal)    mesh axes                    |f|"
+        )
+        for k in range(len(contacts)):
+            lines.append(
+                f"  {k + 1:<24} {_vec(post.contact_forces[k])}  {_vec(post.forces[k])}  "
+                f"{np.linalg.norm(post.forces[k]):.4f}"
+            )
+    if sol.hand is not None:
+        lines.extend(sol.hand.summary_lines())
+    if not sol.realized:
+        lines.append(f"NOT REALIZED: {sol.reason}")
+    return "\n".join(lines) + "\n"
+
+
+def _mu_text(mu: Any) -> str:
+    mu = np.atleast_1d(np.asarray(mu, dtype=float))
+    if np.all(mu == mu[0]):
+        return f"{mu[0]:g}"
+    return "[" + ", ".join(f"{m:g}" for m in mu) + "]"

@@ -1,0 +1,164 @@
+"""Scene files: what to solve, as a TOML file the CLI flags can override.
+
+A scene holds the same keys as ``handpose solve``'s flags::
+
+    object = "box"                 # shipped name, object TOML or mesh path (relative to the scene)
+    scale = 1.0                    # mesh units -> m
+    mass = 0.3                     # [kg]   (or density = 1000.0 [kg/m^3])
+    contacts = [[-0.03, 0, 0.02], [0.03, 0.02, 0.035], [0.03, -0.02, 0.03]]  # mesh frame [m]
+    posture = [20.0, 45.0]         # paper's (phi, theta) [deg]: evaluate there, don't optimize
+    gravity = 9.81                 # [m/s^2]
+    hand = "allegro_right"         # or "none"
+    mu = 0.5                       # friction coefficient, or one per contact: [0.5, 0.5, 0.8]
+    method = "closed_form"         # or "numeric" (frictionless model only)
+    title = "Box in an Allegro hand"
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._io import read_toml
+from .exceptions import InputError
+from .objects import parse_points
+
+DEFAULT_GRAVITY = 9.81  # [m/s^2]
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A solve request.
+
+    Attributes:
+        object: shipped object name, object TOML or mesh path.
+        scale: mesh units -> m, or None for the object's own (default 1).
+        mass: [kg] or None.
+        density: [kg/m^3] or None.
+        contacts: (n, 3) contacts in the mesh frame after scaling [m], or None for the
+            object's default contacts.
+        posture: the paper's (phi, theta) in degrees to evaluate at, or None to optimize.
+        gravity: [m/s^2].
+        hand: hand name, or ``"none"``.
+        mu: friction coefficient (a float or one per contact), or None for the paper's
+            frictionless model.
+        method: ``"closed_form"`` or ``"numeric"`` (frictionless model).
+        title: a name for the scene, for summaries and pages.
+    """
+
+    object: str | None = None
+    scale: float | None = None
+    mass: float | None = None
+    density: float | None = None
+    contacts: np.ndarray | None = None
+    posture: tuple[float, float] | None = None
+    gravity: float = DEFAULT_GRAVITY
+    hand: str = "none"
+    mu: float | tuple[float, ...] | None = None
+    method: str = "closed_form"
+    title: str | None = None
+
+    def override(self, **changes: Any) -> Scene:
+        """Return a copy with the given fields replaced; ``None`` values are ignored.
+
+        ``mass`` and ``density`` exclude each other: setting one clears the other.
+        """
+        changes = {k: v for k, v in changes.items() if v is not None}
+        if "mass" in changes and "density" in changes:
+            raise InputError("give either mass or density, not both")
+        if "mass" in changes:
+            changes["density"] = None
+        elif "density" in changes:
+            changes["mass"] = None
+        return replace(self, **changes)
+
+
+KEYS = tuple(f.name for f in fields(Scene))
+
+
+def parse_posture(value: Any) -> tuple[float, float]:
+    """Parse ``"PHI,THETA"`` or a 2-list [deg] into a tuple of finite floats."""
+    if isinstance(value, str):
+        parts = [p for p in value.replace(" ", ",").split(",") if p]
+    else:
+        parts = list(value) if isinstance(value, (list, tuple)) else [value]
+    if len(parts) != 2:
+        raise InputError(f"posture must be PHI,THETA in degrees, got {value!r}")
+    try:
+        phi, theta = float(parts[0]), float(parts[1])
+    except (TypeError, ValueError) as err:
+        raise InputError(f"posture must be PHI,THETA in degrees, got {value!r}") from err
+    if not (math.isfinite(phi) and math.isfinite(theta)):
+        raise InputError(f"posture angles must be finite, got {value!r}")
+    return phi, theta
+
+
+def parse_mu(value: Any) -> float | tuple[float, ...]:
+    """Parse a friction coefficient (or a list of them, or ``"0.5,0.8,0.5"``)."""
+    if isinstance(value, str):
+        parts = [p for p in value.replace(" ", ",").split(",") if p]
+        value = parts[0] if len(parts) == 1 else parts
+    items = value if isinstance(value, (list, tuple)) else [value]
+    out = []
+    for v in items:
+        try:
+            x = float(v)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"mu must be a number or a list of numbers, got {value!r}") from err
+        if not math.isfinite(x) or x < 0:
+            raise InputError(f"mu must be finite and >= 0, got {v!r}")
+        out.append(x)
+    if not out:
+        raise InputError("mu: no value given")
+    return out[0] if not isinstance(value, (list, tuple)) else tuple(out)
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"scene key '{key}' must be a number, got {value!r}")
+    return float(value)
+
+
+def load_scene(path: str | os.PathLike[str]) -> Scene:
+    """Read a scene TOML. Relative object paths are taken from the scene's folder.
+
+    Raises:
+        InputError: unreadable file, invalid TOML, an unknown key or a malformed value.
+    """
+    p = Path(path)
+    data = read_toml(p)
+    unknown = sorted(set(data) - set(KEYS))
+    if unknown:
+        raise InputError(f"unknown key '{unknown[0]}' in scene '{p}'; known: {', '.join(KEYS)}")
+    values: dict[str, Any] = {}
+    if "object" in data:
+        obj = data["object"]
+        if not isinstance(obj, str) or not obj:
+            raise InputError(f"scene key 'object' must be a name or a path, got {obj!r}")
+        candidate = p.parent / obj
+        looks_like_path = "/" in obj or os.sep in obj or Path(obj).suffix != ""
+        values["object"] = str(candidate) if looks_like_path else obj
+    for key in ("scale", "mass", "density", "gravity"):
+        if key in data:
+            values[key] = _number(key, data[key])
+    if "contacts" in data:
+        values["contacts"] = parse_points(data["contacts"], f"contacts in '{p.name}'")
+    if "posture" in data:
+        values["posture"] = parse_posture(data["posture"])
+    if "mu" in data:
+        values["mu"] = parse_mu(data["mu"])
+    for key in ("hand", "method", "title"):
+        if key in data:
+            if not isinstance(data[key], str):
+                raise InputError(f"scene key '{key}' must be a string, got {data[key]!r}")
+            values[key] = data[key]
+    if values.get("mass") is not None and values.get("density") is not None:
+        raise InputError(f"scene '{p}' gives both mass and density: keep one")
+    if "title" not in values:
+        values["title"] = p.stem
+    return Scene(**values)

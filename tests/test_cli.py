@@ -1,0 +1,272 @@
+"""The command line, through a subprocess: JSON schema 1, errors, warnings, exit codes."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from .conftest import ROOT, run_cli
+
+BOX_CONTACTS = "-0.03,0,0.02;0.03,0.02,0.035;0.03,-0.02,0.03"
+
+
+def solve_json(*args: str, cwd: Path | None = None) -> dict:
+    r = run_cli("solve", *args, "--json", "-", cwd=cwd)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def test_json_has_the_schema_1_fields():
+    """Every field the schema promises is there, with the right shapes and units."""
+    doc = solve_json("--object", "box")
+    assert doc["schema_version"] == 1
+    assert doc["units"] == {"length": "m", "mass": "kg", "force": "N", "angle": "rad"}
+    assert doc["gravity"] == 9.81
+    o = doc["object"]
+    for key in ("source", "scale", "mass", "com", "inertia", "convex", "watertight"):
+        assert key in o
+    assert len(o["com"]) == 3 and np.shape(o["inertia"]) == (3, 3)
+    assert len(doc["contacts"]) == 3
+    for c in doc["contacts"]:
+        assert set(c) >= {"requested", "position", "normal", "projection_distance"}
+    p = doc["posture"]
+    assert p["mode"] == "optimal" and p["model"] == "frictionless"
+    assert p["method"] == "closed_form" and p["feasible"] is True
+    g = np.array(p["gravity_direction"])
+    R = np.array(p["rotation"])
+    np.testing.assert_allclose(R @ g, [0, 0, -1], atol=1e-14)
+    u = np.array(
+        [
+            math.cos(p["theta"]) * math.sin(p["phi"]),
+            math.sin(p["theta"]) * math.sin(p["phi"]),
+            math.cos(p["phi"]),
+        ]
+    )
+    np.testing.assert_allclose(u, -g, atol=1e-14)
+    Mg = o["mass"] * doc["gravity"]
+    assert p["cost"] == pytest.approx(Mg**2 / 3, rel=1e-12)
+    assert p["cost_as_loaded"] >= p["cost"]
+    assert len(doc["forces"]) == 3
+    for f, c in zip(doc["forces"], doc["contacts"]):
+        obj_f, con_f = np.array(f["object_frame"]), np.array(f["contact_frame"])
+        # Z of the contact frame is the outward normal
+        assert con_f[2] == pytest.approx(obj_f @ np.array(c["normal"]), abs=1e-12)
+        np.testing.assert_allclose(obj_f, Mg * u / 3, atol=1e-12)
+    assert doc["hand"] is None
+
+
+def test_forces_balance_gravity_in_the_json():
+    """The JSON's forces sum to -weight and have zero torque about the COM."""
+    doc = solve_json("--object", "cylinder", "--mass", "0.5", "--gravity", "3.7")
+    g = np.array(doc["posture"]["gravity_direction"]) * doc["gravity"]
+    com = np.array(doc["object"]["com"])
+    F = np.array([f["object_frame"] for f in doc["forces"]])
+    P = np.array([c["position"] for c in doc["contacts"]])
+    np.testing.assert_allclose(F.sum(axis=0) + 0.5 * g, 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.cross(P - com, F).sum(axis=0), 0.0, atol=1e-13)
+
+
+def test_given_posture_in_degrees_and_the_equals_form_of_contacts():
+    """--posture PHI,THETA [deg] evaluates there; --contacts=-0.03,... parses negative values."""
+    doc = solve_json("--object", "box", f"--contacts={BOX_CONTACTS}", "--posture", "30,-45")
+    p = doc["posture"]
+    assert p["mode"] == "given"
+    assert p["phi"] == pytest.approx(math.radians(30)) and p["theta"] == pytest.approx(math.radians(-45))
+    assert doc["contacts"][0]["requested"] == [-0.03, 0.0, 0.02]
+    doc2 = solve_json("--object", "box", "--contacts", BOX_CONTACTS, "--posture=30,-45")
+    assert doc2["posture"]["cost"] == pytest.approx(p["cost"], rel=1e-14)
+
+
+def test_numeric_method_agrees_with_the_closed_form():
+    """--method numeric reaches the closed form's cost."""
+    a = solve_json("--object", "egg")
+    b = solve_json("--object", "egg", "--method", "numeric")
+    assert b["posture"]["method"] == "numeric"
+    assert b["posture"]["cost"] == pytest.approx(a["posture"]["cost"], rel=1e-10)
+
+
+def test_scene_file_with_flags_overriding(tmp_path):
+    """A scene TOML holds the same keys; flags override it."""
+    scene = tmp_path / "s.toml"
+    scene.write_text(
+        'object = "box"\nmass = 0.5\ngravity = 9.0\ntitle = "test"\n'
+        "contacts = [[-0.03, 0, 0.02], [0.03, 0.02, 0.035], [0.03, -0.02, 0.03]]\n"
+    )
+    doc = solve_json(str(scene))
+    assert doc["object"]["mass"] == 0.5 and doc["gravity"] == 9.0 and doc["title"] == "test"
+    doc = solve_json(str(scene), "--mass", "0.2", "--gravity", "9.81")
+    assert doc["object"]["mass"] == 0.2 and doc["gravity"] == 9.81
+    doc = solve_json(str(scene), "--density", "100")
+    assert doc["object"]["mass_source"] == "density"
+
+
+def test_scene_relative_mesh_path(tmp_path):
+    """A mesh path in a scene is relative to the scene's folder."""
+    import shutil
+
+    (tmp_path / "meshes").mkdir()
+    shutil.copy(ROOT / "objects" / "box.stl", tmp_path / "meshes" / "b.stl")
+    scene = tmp_path / "s.toml"
+    scene.write_text(f'object = "meshes/b.stl"\nmass = 0.3\ncontacts = "{BOX_CONTACTS}"\n')
+    doc = solve_json(str(scene), cwd=ROOT)
+    assert doc["object"]["mass"] == 0.3
+
+
+def test_summary_is_printed_without_json():
+    """Without --json a readable summary shows the posture, the costs and the forces."""
+    r = run_cli("solve", "--object", "box")
+    assert r.returncode == 0, r.stderr
+    assert "posture   optimal" in r.stdout and "as loaded" in r.stdout
+    assert r.stdout.count("\n") < 20
+    assert r.stderr == ""
+
+
+def test_json_file_is_written_atomically(tmp_path):
+    """--json PATH writes the file; no temporary file is left behind."""
+    out = tmp_path / "r.json"
+    out.write_text("old")
+    r = run_cli("solve", "--object", "box", "--json", str(out), "--quiet")
+    assert r.returncode == 0 and r.stdout == ""
+    assert json.loads(out.read_text())["schema_version"] == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
+
+
+def test_messy_meshes_warn_and_succeed(tmp_meshes):
+    """A noisy scan, an open mesh and a non-convex ring: a warning, exit 0, a valid result."""
+    cases = {
+        "noisy": ("-0.04,0,0.01;0.035,0.02,0.012;0.035,-0.02,0.012", "not convex"),
+        "open": (BOX_CONTACTS, "not watertight"),
+        "ring": ("-0.035,0,0.01;0.03,0.018,0.015;0.03,-0.018,0.015", "not convex"),
+    }
+    for key, (contacts, warning) in cases.items():
+        r = run_cli(
+            "solve",
+            "--object",
+            str(tmp_meshes[key]),
+            "--mass",
+            "0.2",
+            f"--contacts={contacts}",
+            "--json",
+            "-",
+        )
+        assert r.returncode == 0, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("warning: ") and warning in lines[0]
+        doc = json.loads(r.stdout)
+        assert doc["posture"]["cost"] == pytest.approx((0.2 * 9.81) ** 2 / 3, rel=1e-9)
+
+
+def test_millimetre_file_with_scale(tmp_meshes):
+    """A millimetre mesh with --scale 0.001 takes contacts in metres and gives the box's result."""
+    doc = solve_json(
+        "--object", str(tmp_meshes["mm"]), "--scale", "0.001", "--mass", "0.3", f"--contacts={BOX_CONTACTS}"
+    )
+    ref = solve_json("--object", "box", f"--contacts={BOX_CONTACTS}")
+    assert doc["posture"]["cost"] == pytest.approx(ref["posture"]["cost"], rel=1e-12)
+    np.testing.assert_allclose(
+        doc["posture"]["gravity_direction"], ref["posture"]["gravity_direction"], atol=1e-12
+    )
+
+
+def _bad_inputs(tmp: Path) -> dict[str, list[str]]:
+    (tmp / "empty.stl").write_text("")
+    (tmp / "flat.obj").write_text("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0.1 0.1 0\nf 1 2 3\nf 2 4 3\n")
+    (tmp / "nan.obj").write_text("v 0 0 0\nv nan 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 3 4\nf 1 4 2\nf 2 4 3\n")
+    (tmp / "garbage.stl").write_bytes(b"\x00\x01garbage" * 10)
+    (tmp / "bad.toml").write_text("object = [\n")
+    (tmp / "typo.toml").write_text('object = "box"\ncontcts = "1,2,3"\n')
+    box = ["--object", "box"]
+    return {
+        "missing mesh": ["--object", str(tmp / "nope.stl")],
+        "empty mesh": ["--object", str(tmp / "empty.stl"), f"--contacts={BOX_CONTACTS}"],
+        "unreadable mesh": ["--object", str(tmp / "garbage.stl"), f"--contacts={BOX_CONTACTS}"],
+        "flat mesh": ["--object", str(tmp / "flat.obj"), f"--contacts={BOX_CONTACTS}"],
+        "non-finite vertices": ["--object", str(tmp / "nan.obj"), f"--contacts={BOX_CONTACTS}"],
+        "zero mass": [*box, "--mass", "0"],
+        "negative mass": [*box, "--mass", "-1"],
+        "nan mass": [*box, "--mass", "nan"],
+        "zero density": [*box, "--density", "0"],
+        "inf density": [*box, "--density", "inf"],
+        "zero scale": [*box, "--scale", "0"],
+        "nan scale": [*box, "--scale", "nan"],
+        "mass and density": [*box, "--mass", "1", "--density", "2"],
+        "malformed contacts": [*box, "--contacts=0.03,0;0.03,0.01,0;0,0,0.05"],
+        "non-numeric contacts": [*box, "--contacts=a,b,c;0.03,0.01,0;0,0,0.05"],
+        "non-finite contacts": [*box, "--contacts=nan,0,0;0.03,0.01,0;0,0,0.05"],
+        "fewer than 3": [*box, "--contacts=-0.03,0,0;0.03,0,0"],
+        "collinear": [*box, "--contacts=0.03,-0.02,0;0.03,0,0;0.03,0.02,0"],
+        "coincident": [*box, "--contacts=-0.03,0,0;0.03,0.01,0;0.03,0.01,0"],
+        "far contact": [*box, "--contacts=-0.03,0,0;0.03,0.01,0;0.3,0,0"],
+        "phi out of range": [*box, "--posture", "200,0"],
+        "theta out of range": [*box, "--posture=10,-190"],
+        "malformed posture": [*box, "--posture", "10"],
+        "unknown hand": [*box, "--hand", "alegro"],
+        "unknown object": ["--object", "boxx"],
+        "no object": [],
+        "bad gravity": [*box, "--gravity", "-9.81"],
+        "unwritable output": [*box, "--json", str(tmp / "no" / "such" / "dir.json")],
+        "output is a directory": [*box, "--json", str(tmp)],
+        "invalid scene": [str(tmp / "bad.toml")],
+        "scene typo": [str(tmp / "typo.toml")],
+        "missing scene": [str(tmp / "nope.toml")],
+        "unknown flag": [*box, "--colour", "red"],
+    }
+
+
+def test_each_bad_input_gives_exit_2_and_one_error_line(tmp_path):
+    """Every bad input is refused with exit code 2 and a single 'error: ...' line."""
+    failures = []
+    for label, args in _bad_inputs(tmp_path).items():
+        r = run_cli("solve", *args)
+        lines = r.stderr.strip().splitlines()
+        ok = r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: ")
+        ok = ok and "Traceback" not in r.stderr and r.stdout == ""
+        if not ok:
+            failures.append(f"{label}: rc={r.returncode} stderr={r.stderr!r}")
+    assert not failures, "\n".join(failures)
+
+
+def test_error_messages_name_the_problem(tmp_path):
+    """Errors say what was wrong (spot checks)."""
+    cases = _bad_inputs(tmp_path)
+    expect = {
+        "unknown hand": "unknown hand 'alegro'; known:",
+        "collinear": "collinear",
+        "far contact": "from the surface",
+        "flat mesh": "flat",
+        "phi out of range": "phi must be in [0, 180] degrees",
+        "scene typo": "unknown key 'contcts'",
+        "unwritable output": "does not exist",
+    }
+    for label, text in expect.items():
+        r = run_cli("solve", *cases[label])
+        assert text in r.stderr, (label, r.stderr)
+
+
+def test_failed_run_leaves_an_existing_output_untouched(tmp_path):
+    """When the input is bad, an existing JSON file is not overwritten."""
+    out = tmp_path / "r.json"
+    out.write_text("keep me")
+    r = run_cli("solve", "--object", "box", "--mass", "-1", "--json", str(out))
+    assert r.returncode == 2
+    assert out.read_text() == "keep me"
+
+
+def test_objects_command_lists_the_shipped_objects():
+    """'handpose objects' lists every shipped object with its description."""
+    r = run_cli("objects")
+    assert r.returncode == 0
+    names = [line.split()[0] for line in r.stdout.strip().splitlines()]
+    assert names == ["bottle", "box", "cylinder", "egg", "sphere"]
+
+
+def test_help_and_version():
+    """--help and --version work and exit 0."""
+    assert run_cli("--help").returncode == 0
+    assert run_cli("solve", "--help").returncode == 0
+    r = run_cli("--version")
+    assert r.returncode == 0 and r.stdout.startswith("handpose ")

@@ -1,0 +1,230 @@
+"""Contact projection, normals and the paper's contact frames (eq. 3)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given
+from hypothesis import strategies as st
+
+from handpose.contacts import (
+    check_contact_geometry,
+    closest_points_on_triangles,
+    contact_frame,
+    project_contacts,
+)
+from handpose.exceptions import ContactError, InputError
+from handpose.objects import load_object
+from handpose.tolerances import tol
+
+from .conftest import SHIPPED
+
+unit_vectors = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)).filter(
+    lambda v: np.linalg.norm(v) > 1e-3
+)
+
+
+def paper_T(xi: float, eta: float) -> np.ndarray:
+    """Eq. (3) as the product of elementary rotations rot(Z, eta + pi/2) rot(X, xi)."""
+    a = eta + math.pi / 2
+    rz = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+    rx = np.array([[1, 0, 0], [0, math.cos(xi), -math.sin(xi)], [0, math.sin(xi), math.cos(xi)]])
+    return rz @ rx
+
+
+@given(unit_vectors)
+def test_contact_frame_is_a_rotation_with_the_normal_as_third_column(v):
+    """T_i is orthonormal with det +1, its third column is n and its first is horizontal."""
+    n = np.array(v) / np.linalg.norm(v)
+    T = contact_frame(n)
+    np.testing.assert_allclose(T.T @ T, np.eye(3), atol=1e-14)
+    assert np.linalg.det(T) == pytest.approx(1.0, abs=1e-14)
+    np.testing.assert_allclose(T[:, 2], n, atol=1e-15)
+    assert abs(T[2, 0]) < 1e-15
+
+
+@given(st.floats(1e-3, math.pi - 1e-3), st.floats(-math.pi, math.pi))
+def test_contact_frame_matches_the_product_of_elementary_rotations(xi, eta):
+    """T_i equals rot(Z, eta + pi/2) rot(X, xi) for the normal of angles (xi, eta)."""
+    n = np.array([math.cos(eta) * math.sin(xi), math.sin(eta) * math.sin(xi), math.cos(xi)])
+    np.testing.assert_allclose(contact_frame(n), paper_T(xi, eta), atol=1e-14)
+
+
+def test_contact_frame_convention_when_the_normal_is_vertical():
+    """For n = +-Z, eta is taken as 0: X_i = +Y; Y_i = -X (n = +Z) or +X (n = -Z)."""
+    np.testing.assert_allclose(contact_frame([0, 0, 1]), paper_T(0.0, 0.0), atol=1e-15)
+    np.testing.assert_allclose(contact_frame([0, 0, -1]), paper_T(math.pi, 0.0), atol=1e-15)
+    np.testing.assert_allclose(contact_frame([0, 0, 1])[:, 0], [0, 1, 0], atol=1e-15)
+    np.testing.assert_allclose(contact_frame([0, 0, 1])[:, 1], [-1, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(contact_frame([0, 0, -1])[:, 1], [1, 0, 0], atol=1e-15)
+
+
+def test_contact_frame_is_the_limit_of_normals_tilting_towards_x():
+    """The vertical convention is the limit of eq. (3) as the normal tilts towards +X."""
+    for nz in (1.0, -1.0):
+        tilted = np.array([1e-7, 0.0, nz])
+        np.testing.assert_allclose(contact_frame(tilted), contact_frame([0, 0, nz]), atol=2e-7)
+
+
+def brute_force_closest(p, hull):
+    """Closest point on the hull's surface by checking every facet (no BVH, no fcl).
+
+    (trimesh.proximity.closest_point is not used here: for points inside a mesh it can
+    miss the nearest facet by up to micrometres.)
+    """
+    tri = np.asarray(hull.vertices)[np.asarray(hull.faces)]
+    q, _ = closest_points_on_triangles(p, tri)
+    d = np.linalg.norm(q - p, axis=1)
+    k = int(np.argmin(d))
+    return q[k], d[k]
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_projection_agrees_with_a_search_over_all_facets(name):
+    """Fcl + exact refinement finds the nearest surface point of all facets, inside and out."""
+    obj = load_object(name)
+    rng = np.random.default_rng(7)
+    centre = np.asarray(obj.hull.bounds).mean(axis=0)
+    for _ in range(100):
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        # a point on the surface along the ray, then moved in or out by up to 5 % of the size
+        locations, _, _ = obj.hull.ray.intersects_location([centre], [direction])
+        far = locations[np.argmax(np.linalg.norm(locations - centre, axis=1))]
+        p = far + direction * rng.uniform(-0.05, 0.05) * obj.size
+        contacts = _project_one(obj, p)
+        q_ref, d_ref = brute_force_closest(p, obj.hull)
+        assert contacts[1] == pytest.approx(d_ref, abs=1e-12)
+        np.testing.assert_allclose(contacts[0], q_ref, atol=1e-9)
+
+
+def _project_one(obj, p):
+    """Project one point with the fcl-based projector, return (q, d)."""
+    from handpose.contacts import _Projector
+
+    proj = _Projector(obj.hull)
+    q, facet, w = proj.nearest(np.asarray(p, dtype=float))
+    return q, float(np.linalg.norm(q - p))
+
+
+def test_closest_points_on_triangles_regions():
+    """The exact closest point is right in the face, edge and vertex regions."""
+    tri = np.array([[[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]])
+    cases = {
+        (0.2, 0.2, 1.0): (0.2, 0.2, 0.0),  # face
+        (-1.0, -1.0, 0.5): (0.0, 0.0, 0.0),  # vertex a
+        (2.0, -0.5, 0.0): (1.0, 0.0, 0.0),  # vertex b
+        (0.5, -1.0, 0.0): (0.5, 0.0, 0.0),  # edge ab
+        (-1.0, 0.5, 0.0): (0.0, 0.5, 0.0),  # edge ac
+        (1.0, 1.0, 0.0): (0.5, 0.5, 0.0),  # edge bc
+    }
+    for p, expected in cases.items():
+        q, w = closest_points_on_triangles(np.array(p), tri)
+        np.testing.assert_allclose(q[0], expected, atol=1e-15)
+        assert w[0].sum() == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_default_contacts_lie_on_the_surface_with_outward_unit_normals(name):
+    """Projected contacts are on the hull, normals are unit and point out of the object."""
+    obj = load_object(name)
+    c = project_contacts(obj, obj.default_contacts)
+    _, dist, _ = trimesh.proximity.closest_point(obj.hull, np.asarray(c.positions))
+    assert np.all(dist < 1e-12)
+    np.testing.assert_allclose(np.linalg.norm(c.normals, axis=1), 1.0, atol=1e-14)
+    eps = 1e-4 * obj.size
+    assert not obj.hull.contains(c.positions + eps * c.normals).any()
+    assert obj.hull.contains(c.positions - eps * c.normals).all()
+    for T, n in zip(c.frames, c.normals):
+        np.testing.assert_allclose(T[:, 2], n, atol=1e-15)
+
+
+def test_normal_on_an_edge_and_at_a_corner_of_a_box():
+    """Off an edge or a corner the normal points from the surface to the requested point."""
+    obj = load_object("box")  # extents 0.06 x 0.08 x 0.10, centred
+    pts = [[0.032, 0.0, 0.052], [0.031, 0.041, 0.051], [-0.03, 0.0, 0.0]]
+    c = project_contacts(obj, pts)
+    np.testing.assert_allclose(c.positions[0], [0.03, 0.0, 0.05], atol=1e-15)
+    np.testing.assert_allclose(c.normals[0], np.array([1, 0, 1]) / math.sqrt(2), atol=1e-12)
+    np.testing.assert_allclose(c.positions[1], [0.03, 0.04, 0.05], atol=1e-15)
+    np.testing.assert_allclose(c.normals[1], np.array([1, 1, 1]) / math.sqrt(3), atol=1e-12)
+    np.testing.assert_allclose(c.normals[2], [-1, 0, 0], atol=1e-15)
+
+
+def test_normal_exactly_on_an_edge_is_the_mean_of_the_two_facets():
+    """A contact exactly on an edge gets the normalized mean of the two facet normals."""
+    obj = load_object("box")
+    c = project_contacts(obj, [[0.03, 0.0, 0.05], [-0.03, 0.01, 0.0], [0.0, -0.04, 0.0]])
+    np.testing.assert_allclose(c.normals[0], np.array([1, 0, 1]) / math.sqrt(2), atol=1e-12)
+
+
+def test_projection_reports_the_distance_moved():
+    """A point 2 mm outside a face is moved onto it and the distance is reported."""
+    obj = load_object("box")
+    c = project_contacts(obj, [[-0.032, 0.0, 0.0], [0.03, 0.02, 0.01], [0.03, -0.02, 0.01]])
+    assert c.distances[0] == pytest.approx(0.002, abs=1e-15)
+    np.testing.assert_allclose(c.positions[0], [-0.03, 0.0, 0.0], atol=1e-15)
+
+
+def test_contact_arrays_are_read_only():
+    """The arrays of a ContactSet cannot be modified in place."""
+    obj = load_object("box")
+    c = project_contacts(obj, obj.default_contacts)
+    for a in (c.requested, c.positions, c.normals, c.distances, c.frames):
+        with pytest.raises(ValueError):
+            a[0] = 0.0
+
+
+@pytest.mark.parametrize(
+    "points, match",
+    [
+        ([[-0.03, 0, 0], [0.03, 0, 0]], "at least 3"),
+        ([[-0.03, 0, 0], [0.03, 0.01, 0], [0.03, 0.01, 0]], "coincide"),
+        ([[0.03, -0.02, 0], [0.03, 0, 0], [0.03, 0.02, 0]], "collinear"),
+        ([[-0.03, 0, 0], [0.03, 0.01, 0], [0.2, 0, 0]], "from the surface"),
+    ],
+)
+def test_bad_contact_sets_are_refused(points, match):
+    """Too few, coincident, collinear and far-away contacts raise ContactError."""
+    obj = load_object("box")
+    with pytest.raises(ContactError, match=match):
+        project_contacts(obj, points)
+
+
+def test_far_limit_is_ten_percent_of_the_size():
+    """A contact 9 % of the size away is accepted, one 11 % away is refused."""
+    obj = load_object("box")
+    base = [[0.03, 0.02, 0.01], [0.03, -0.02, 0.01]]
+    ok = project_contacts(obj, [[-0.03 - 0.09 * obj.size, 0, 0], *base])
+    assert ok.distances[0] == pytest.approx(0.09 * obj.size)
+    with pytest.raises(ContactError):
+        project_contacts(obj, [[-0.03 - 0.11 * obj.size, 0, 0], *base])
+    assert tol.contact_distance == 0.10
+
+
+def test_points_inside_the_object_move_out_to_the_surface():
+    """Points inside project to the nearest facet (distance = depth below it)."""
+    obj = load_object("box")
+    c = project_contacts(obj, [[-0.025, 0, 0], [0.028, 0.02, 0.01], [0.028, -0.02, 0.01]])
+    np.testing.assert_allclose(c.distances, [0.005, 0.002, 0.002], atol=1e-15)
+    np.testing.assert_allclose(c.positions[:, 0], [-0.03, 0.03, 0.03], atol=1e-15)
+
+
+def test_nonfinite_and_malformed_points_are_input_errors():
+    """NaN coordinates and wrong shapes raise InputError with a clear message."""
+    obj = load_object("box")
+    with pytest.raises(InputError, match="finite"):
+        project_contacts(obj, [[np.nan, 0, 0], [0.03, 0.01, 0], [0.03, -0.01, 0]])
+    with pytest.raises(InputError, match="3 coordinates"):
+        project_contacts(obj, "0.03,0;0.03,0.01,0;0,0,0.05")
+
+
+def test_check_contact_geometry_scales_with_the_object_size():
+    """Coincidence is judged relative to the object size, not in absolute metres."""
+    pts = np.array([[0.0, 0, 0], [1.0, 0, 0], [0.0, 1.0, 0]])
+    check_contact_geometry(pts * 1e-3, size=1e-3)  # a 1 mm object with 1 mm spacing: fine
+    with pytest.raises(ContactError):
+        check_contact_geometry(pts * 1e-3, size=10.0)

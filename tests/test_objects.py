@@ -1,0 +1,202 @@
+"""Objects from meshes: hulls, mass properties, messy inputs and bad files."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from handpose.exceptions import HandposeWarning, InputError, MeshError, UnknownName
+from handpose.objects import DEFAULT_DENSITY, load_object, shipped_objects
+
+from .conftest import SHIPPED
+
+
+def test_shipped_objects_are_listed():
+    """Every shipped object has a TOML and a mesh and is listed by name."""
+    assert shipped_objects() == SHIPPED
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_mass_properties_agree_with_trimesh(name):
+    """COM and inertia about the COM equal trimesh's own values for the hull."""
+    obj = load_object(name)
+    ref = trimesh.load(obj.source, force="mesh").convex_hull
+    ref.density = obj.mass / ref.volume
+    assert obj.volume == pytest.approx(ref.volume, rel=1e-12)
+    np.testing.assert_allclose(obj.com, ref.center_mass, atol=1e-15)
+    np.testing.assert_allclose(obj.inertia, ref.moment_inertia, rtol=1e-10, atol=1e-16)
+    assert obj.convex and obj.watertight
+    np.testing.assert_allclose(obj.spatial_inertia.inertia, obj.inertia, atol=1e-18)
+    assert obj.spatial_inertia.mass == obj.mass
+
+
+def test_box_mass_properties_are_analytic():
+    """The 6 x 8 x 10 cm box: volume abc, COM at 0, I = m/12 (b^2 + c^2, ...)."""
+    obj = load_object("box")
+    a, b, c = 0.06, 0.08, 0.10
+    m = obj.mass
+    assert obj.volume == pytest.approx(a * b * c, rel=1e-14)
+    np.testing.assert_allclose(obj.com, 0.0, atol=1e-17)
+    expected = m / 12 * np.diag([b**2 + c**2, a**2 + c**2, a**2 + b**2])
+    np.testing.assert_allclose(obj.inertia, expected, rtol=1e-12, atol=1e-18)
+
+
+def test_cylinder_mass_properties_are_those_of_its_48_gon_prism():
+    """The cylinder is a regular 48-gon prism: its volume, I_zz, I_xx from its section.
+
+    The PLY stores float32 coordinates, hence the 1e-6 tolerance.
+    """
+    obj = load_object("cylinder")
+    n, r, h, m = 48, 0.03, 0.12, obj.mass
+    area = 0.5 * n * r**2 * math.sin(2 * math.pi / n)
+    assert obj.volume == pytest.approx(area * h, rel=1e-6)
+    # polar second moment of area of a regular n-gon with circumradius r
+    J = n * r**4 * math.sin(2 * math.pi / n) * (2 + math.cos(2 * math.pi / n)) / 12
+    Izz = m * J / area
+    Ixx = m * (J / 2 / area + h**2 / 12)
+    np.testing.assert_allclose(np.diag(obj.inertia), [Ixx, Ixx, Izz], rtol=1e-6)
+
+
+def test_sphere_is_close_to_the_analytic_ball():
+    """The icosphere's inertia is within 1 % of the ball's 2/5 m r^2."""
+    obj = load_object("sphere")
+    np.testing.assert_allclose(np.diag(obj.inertia), 0.4 * obj.mass * 0.035**2, rtol=0.01)
+
+
+def test_density_default_and_mass_override():
+    """Without mass or density: 1000 kg/m^3, reported; a mass overrides the TOML's."""
+    obj = load_object(Path(load_object("box").source))
+    assert obj.mass_source == "default density"
+    assert obj.density == DEFAULT_DENSITY
+    assert obj.mass == pytest.approx(1000 * 0.06 * 0.08 * 0.10)
+    heavy = load_object("box", mass=2.0)
+    assert heavy.mass == 2.0 and heavy.mass_source == "mass"
+    dense = load_object("box", density=500.0)
+    assert dense.mass == pytest.approx(500 * 0.06 * 0.08 * 0.10) and dense.mass_source == "density"
+    egg = load_object("egg")
+    assert egg.mass_source == "density" and egg.density == pytest.approx(1030.0)
+
+
+def test_scale_turns_millimetres_into_metres(tmp_meshes):
+    """A millimetre box with scale 0.001 has the same size and inertia as a metre box."""
+    obj = load_object(tmp_meshes["mm"], scale=0.001, mass=0.3)
+    assert obj.size == pytest.approx(0.10)
+    ref = load_object("box")
+    np.testing.assert_allclose(obj.inertia, ref.inertia, rtol=1e-12)
+
+
+def test_unscaled_millimetre_file_warns_about_the_scale(tmp_meshes):
+    """A 100 'm' box is usable but suspicious: a warning names the scale."""
+    with pytest.warns(HandposeWarning, match="scale"):
+        load_object(tmp_meshes["mm"])
+
+
+def test_noisy_scan_is_accepted_with_a_warning(tmp_meshes):
+    """A scanned-looking noisy sphere is not convex: its hull is used, with a warning."""
+    with pytest.warns(HandposeWarning, match="not convex: its convex hull is used"):
+        obj = load_object(tmp_meshes["noisy"], mass=0.2)
+    assert not obj.convex and obj.watertight
+    assert len(obj.mesh.faces) > 10000
+    assert obj.hull.is_convex and obj.hull.volume >= obj.mesh.volume
+
+
+def test_open_mesh_is_accepted_with_a_warning(tmp_meshes):
+    """A box without its top face is not watertight: the hull closes it, with a warning."""
+    with pytest.warns(HandposeWarning, match="not watertight"):
+        obj = load_object(tmp_meshes["open"], mass=0.3)
+    assert not obj.watertight
+    assert obj.volume == pytest.approx(0.06 * 0.08 * 0.10, rel=1e-6)  # binary STL: float32
+
+
+def test_non_convex_ring_uses_its_hull(tmp_meshes):
+    """A thick ring's hull is the full cylinder: COM on the axis, volume pi r^2 h (approx.)."""
+    with pytest.warns(HandposeWarning, match="not convex"):
+        obj = load_object(tmp_meshes["ring"], mass=0.1)
+    np.testing.assert_allclose(obj.com, 0.0, atol=1e-12)
+    assert obj.volume == pytest.approx(math.pi * 0.035**2 * 0.05, rel=0.02)
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    "maker, match",
+    [
+        (lambda d: d / "missing.stl", "not found"),
+        (lambda d: write(d / "empty.stl", ""), "empty"),
+        (lambda d: write(d / "garbage.ply", "this is not a mesh\n"), "cannot read|no triangles"),
+        (lambda d: write(d / "mesh.xyzw", "1 2 3\n"), "unsupported mesh format"),
+        (
+            lambda d: write(d / "flat.obj", "v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0.1 0.1 0\nf 1 2 3\nf 2 4 3\n"),
+            "flat",
+        ),
+        (
+            lambda d: write(
+                d / "nan.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 3 4\nf 1 4 2\nf 2 4 3\n"
+            ),
+            "non-finite",
+        ),
+        (lambda d: d, "directory"),
+    ],
+)
+def test_bad_mesh_files_raise_mesh_error(tmp_path, maker, match):
+    """Missing, empty, unreadable, unsupported, flat, non-finite meshes raise MeshError."""
+    with pytest.raises(MeshError, match=match):
+        load_object(maker(tmp_path))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"mass": 0},
+        {"mass": -1},
+        {"mass": math.nan},
+        {"density": 0},
+        {"density": math.inf},
+        {"scale": 0},
+        {"scale": -0.001},
+        {"scale": math.nan},
+        {"mass": "heavy"},
+    ],
+)
+def test_bad_mass_density_scale_raise_input_error(kwargs):
+    """mass, density and scale must be positive and finite numbers."""
+    with pytest.raises(InputError):
+        load_object("box", **kwargs)
+
+
+def test_mass_and_density_together_are_refused():
+    """Giving both mass and density is ambiguous and refused."""
+    with pytest.raises(InputError, match="either mass or density"):
+        load_object("box", mass=1.0, density=1000.0)
+
+
+def test_unknown_object_name_lists_the_known_ones():
+    """An unknown shipped name says which names exist."""
+    with pytest.raises(UnknownName, match="known: bottle, box, cylinder, egg, sphere"):
+        load_object("boxx")
+
+
+def test_object_toml_path_and_all_formats_load():
+    """A shipped object loads by name and by its TOML path; STL/OBJ/PLY/OFF/GLB all read."""
+    from handpose._resources import data_dir
+
+    by_name = load_object("bottle")
+    by_path = load_object(data_dir("objects") / "bottle.toml")
+    assert by_name.mass == by_path.mass and by_name.volume == by_path.volume
+    suffixes = {Path(load_object(n).source).suffix for n in SHIPPED}
+    assert suffixes == {".stl", ".obj", ".ply", ".off", ".glb"}
+
+
+def test_object_arrays_are_read_only():
+    """COM and inertia handed out by a RigidObject cannot be modified."""
+    obj = load_object("box")
+    for a in (obj.com, obj.inertia):
+        with pytest.raises(ValueError):
+            a[0] = 1.0

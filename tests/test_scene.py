@@ -1,0 +1,76 @@
+"""Scene files and the override rules the CLI relies on."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handpose.exceptions import InputError
+from handpose.scene import Scene, load_scene, parse_mu, parse_posture
+
+
+def test_scene_keys_are_read(tmp_path):
+    """Every key of a scene TOML lands in the Scene; a relative mesh path is resolved."""
+    p = tmp_path / "s.toml"
+    p.write_text(
+        'object = "meshes/part.stl"\nscale = 0.001\nmass = 0.2\n'
+        "contacts = [[0, 0, 1], [1, 0, 0], [0, 1, 0]]\n"
+        'posture = [10, -20]\ngravity = 9.8\nhand = "none"\nmu = [0.5, 0.6, 0.7]\nmethod = "numeric"\n'
+    )
+    s = load_scene(p)
+    assert s.object == str(tmp_path / "meshes/part.stl")
+    assert (s.scale, s.mass, s.density, s.gravity) == (0.001, 0.2, None, 9.8)
+    np.testing.assert_array_equal(s.contacts, np.eye(3)[[2, 0, 1]])
+    assert s.posture == (10.0, -20.0) and s.mu == (0.5, 0.6, 0.7) and s.method == "numeric"
+    assert s.title == "s"
+
+
+def test_shipped_names_stay_names(tmp_path):
+    """A scene's object = "box" is a shipped name, not a path."""
+    p = tmp_path / "s.toml"
+    p.write_text('object = "box"\n')
+    assert load_scene(p).object == "box"
+
+
+def test_override_mass_clears_density_and_vice_versa():
+    """A flag's mass replaces the scene's density (and the other way round); None is ignored."""
+    s = Scene(object="box", density=800.0)
+    assert s.override(mass=0.3).density is None and s.override(mass=0.3).mass == 0.3
+    t = Scene(object="box", mass=0.3).override(density=500.0)
+    assert t.mass is None and t.density == 500.0
+    assert s.override(mass=None) == s
+    with pytest.raises(InputError):
+        s.override(mass=1.0, density=2.0)
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ('object = "box"\nmass = 1\ndensity = 2\n', "both mass and density"),
+        ('object = "box"\nmass = "heavy"\n', "must be a number"),
+        ("object = 3\n", "must be a name or a path"),
+        ('object = "box"\nposture = [1, 2, 3]\n', "PHI,THETA"),
+        ('object = "box"\nmu = -0.5\n', ">= 0"),
+        ('object = "box"\nhand = 1\n', "must be a string"),
+        ('object = "box"\nwhatever = 1\n', "unknown key 'whatever'"),
+        ('object = "box"\ncontacts = [[1, 2], [3, 4]]\n', "points"),
+    ],
+)
+def test_bad_scenes_are_refused(tmp_path, text, match):
+    """Malformed values and unknown keys raise InputError naming the key."""
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    with pytest.raises(InputError, match=match):
+        load_scene(p)
+
+
+def test_parse_helpers():
+    """Posture and mu parse from strings and lists and refuse bad values."""
+    assert parse_posture("10,-20") == (10.0, -20.0)
+    assert parse_posture([1, 2]) == (1.0, 2.0)
+    with pytest.raises(InputError):
+        parse_posture("nan,1")
+    assert parse_mu("0.5") == 0.5
+    assert parse_mu("0.5,0.6,0.7") == (0.5, 0.6, 0.7)
+    with pytest.raises(InputError):
+        parse_mu("inf")
