@@ -37,12 +37,15 @@ def paper_T(xi: float, eta: float) -> np.ndarray:
 
 @given(unit_vectors)
 def test_contact_frame_is_a_rotation_with_the_normal_as_third_column(v):
-    """T_i is orthonormal with det +1, its third column is n and its first is horizontal."""
+    """T_i is orthonormal with det +1, its third column is n and its first is horizontal.
+
+    (Within tol.vertical of n for normals that tol.vertical snaps to +-Z.)
+    """
     n = np.array(v) / np.linalg.norm(v)
     T = contact_frame(n)
     np.testing.assert_allclose(T.T @ T, np.eye(3), atol=1e-14)
     assert np.linalg.det(T) == pytest.approx(1.0, abs=1e-14)
-    np.testing.assert_allclose(T[:, 2], n, atol=1e-15)
+    np.testing.assert_allclose(T[:, 2], n, atol=1e-15 + tol.vertical)
     assert abs(T[2, 0]) < 1e-15
 
 

@@ -13,18 +13,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ._util import readonly
 from .exceptions import ContactError
 from .objects import RigidObject, parse_points
 from .tolerances import tol
 
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
-
-
-def _readonly(a: Any) -> np.ndarray:
-    arr = np.array(a, dtype=float)
-    arr.setflags(write=False)
-    return arr
 
 
 def contact_frame(normal: np.ndarray) -> np.ndarray:
@@ -246,11 +241,11 @@ def project_contacts(obj: RigidObject, points: Any) -> ContactSet:
     positions_a = np.array(positions)
     check_contact_geometry(positions_a, obj.size)
     return ContactSet(
-        requested=_readonly(requested),
-        positions=_readonly(positions_a),
-        normals=_readonly(normals),
-        distances=_readonly(distances),
-        frames=_readonly([contact_frame(nv) for nv in normals]),
+        requested=readonly(requested),
+        positions=readonly(positions_a),
+        normals=readonly(normals),
+        distances=readonly(distances),
+        frames=readonly([contact_frame(nv) for nv in normals]),
         facets=np.array(facets, dtype=np.int64),
     )
 

@@ -10,19 +10,13 @@ the same forces (the tests check it).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
+from ._util import readonly
 from .contacts import ContactSet
 from .exceptions import InputError
 from .objects import RigidObject
-
-
-def _readonly(a: Any) -> np.ndarray:
-    arr = np.array(a, dtype=float)
-    arr.setflags(write=False)
-    return arr
 
 
 def skew(p: np.ndarray) -> np.ndarray:
@@ -251,10 +245,10 @@ def build_grasp(obj: RigidObject, contacts: ContactSet, reference: str | np.ndar
     return Grasp(
         object=obj,
         contacts=contacts,
-        reference=_readonly(ref),
-        L=_readonly(L),
-        G=_readonly(G),
-        support=_readonly(support),
+        reference=readonly(ref),
+        L=readonly(L),
+        G=readonly(G),
+        support=readonly(support),
     )
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from ._io import read_toml
 from ._resources import data_dir, shipped_names
+from ._util import positive_number, readonly
 from .exceptions import HandposeWarning, InputError, MeshError, UnknownName
 from .tolerances import tol
 
@@ -28,12 +29,6 @@ if TYPE_CHECKING:  # pragma: no cover
 DEFAULT_DENSITY = 1000.0  # [kg/m^3] water; used when neither mass nor density is given
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
-
-
-def _readonly(a: Any) -> np.ndarray:
-    arr = np.array(a, dtype=float)
-    arr.setflags(write=False)
-    return arr
 
 
 @dataclass(frozen=True)
@@ -82,16 +77,6 @@ class RigidObject:
         import pinocchio as pin
 
         return pin.Inertia(self.mass, np.array(self.com), np.array(self.inertia))
-
-
-def _positive(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as err:
-        raise InputError(f"{name} must be a number, got {value!r}") from err
-    if not math.isfinite(v) or v <= 0.0:
-        raise InputError(f"{name} must be positive and finite, got {value!r}")
-    return v
 
 
 def _read_mesh(path: Path) -> trimesh.Trimesh:
@@ -251,17 +236,17 @@ def load_object(
         raise InputError("give either mass or density, not both")
     if scale is None:
         scale = desc.get("scale", 1.0)
-    scale = _positive("scale", scale)
+    scale = positive_number("scale", scale)
     if mass is not None:
-        mass_v, mass_source = _positive("mass", mass), "mass"
+        mass_v, mass_source = positive_number("mass", mass), "mass"
     elif density is not None:
         mass_v, mass_source = None, "density"
-        density = _positive("density", density)
+        density = positive_number("density", density)
     elif "mass" in desc:
-        mass_v, mass_source = _positive("mass", desc["mass"]), "mass"
+        mass_v, mass_source = positive_number("mass", desc["mass"]), "mass"
     elif "density" in desc:
         mass_v, mass_source = None, "density"
-        density = _positive("density", desc["density"])
+        density = positive_number("density", desc["density"])
     else:
         mass_v, mass_source, density = None, "default density", DEFAULT_DENSITY
 
@@ -303,7 +288,7 @@ def load_object(
     contacts = desc.get("contacts")
     default_contacts = None
     if contacts is not None:
-        default_contacts = _readonly(parse_points(contacts, f"contacts of '{name}'"))
+        default_contacts = readonly(parse_points(contacts, f"contacts of '{name}'"))
 
     return RigidObject(
         name=name,
@@ -315,8 +300,8 @@ def load_object(
         density=float(density_v),
         mass_source=mass_source,
         volume=volume,
-        com=_readonly(com),
-        inertia=_readonly(inertia),
+        com=readonly(com),
+        inertia=readonly(inertia),
         convex=convex,
         watertight=watertight,
         size=size,

@@ -22,18 +22,13 @@ from typing import Any
 
 import numpy as np
 
+from ._util import positive_number, readonly
 from .exceptions import InputError
 from .grasp import Grasp, rotation_between
 from .tolerances import tol
 
 UP = np.array([0.0, 0.0, 1.0])
 STANDARD_GRAVITY = 9.81  # [m/s^2]
-
-
-def _readonly(a: Any) -> np.ndarray:
-    arr = np.array(a, dtype=float)
-    arr.setflags(write=False)
-    return arr
 
 
 def direction_from_angles(phi: float, theta: float) -> np.ndarray:
@@ -67,13 +62,7 @@ def rotation_to_world(u: np.ndarray) -> np.ndarray:
 
 def check_gravity(g: Any) -> float:
     """Return g as a float, refusing non-positive or non-finite values."""
-    try:
-        v = float(g)
-    except (TypeError, ValueError) as err:
-        raise InputError(f"gravity must be a number, got {g!r}") from err
-    if not math.isfinite(v) or v <= 0:
-        raise InputError(f"gravity must be positive and finite [m/s^2], got {g!r}")
-    return v
+    return positive_number("gravity", g, "m/s^2")
 
 
 def check_angles(phi: float, theta: float) -> tuple[float, float]:
@@ -182,14 +171,14 @@ def frictionless_result(
         method=method,
         feasible=True,
         gravity=g,
-        gravity_direction=_readonly(-u),
+        gravity_direction=readonly(-u),
         phi=phi,
         theta=theta,
-        rotation=_readonly(rotation_to_world(u)),
+        rotation=readonly(rotation_to_world(u)),
         cost=grasp.cost(u, g),
         cost_as_loaded=grasp.cost(UP, g),
-        forces=_readonly(forces),
-        contact_forces=_readonly(grasp.contact_frame_forces(forces)),
+        forces=readonly(forces),
+        contact_forces=readonly(grasp.contact_frame_forces(forces)),
         note=note,
         grasp=grasp,
     )
