@@ -30,6 +30,7 @@ test: $(VENV)/.test
 
 bench: $(VENV)/.test
 	$(BIN)/python bench/bench_core.py
+	$(BIN)/python bench/bench_hand.py
 
 lint: $(VENV)/.test
 	$(BIN)/python -m pip install -q ruff

@@ -91,8 +91,18 @@ def main() -> None:
 
     script = Path(sys.executable).parent / "handpose"
     cli = [str(script)] if script.exists() else [sys.executable, "-m", "handpose.cli"]
-    solve_args = [*cli, "solve", "--object", str(mesh_path), "--mass", "0.3", "--contacts",
-                  ";".join(",".join(str(v) for v in p) for p in contacts), "--json", str(tmp / "o.json")]
+    solve_args = [
+        *cli,
+        "solve",
+        "--object",
+        str(mesh_path),
+        "--mass",
+        "0.3",
+        "--contacts",
+        ";".join(",".join(str(v) for v in p) for p in contacts),
+        "--json",
+        str(tmp / "o.json"),
+    ]
     t_proc = statistics.median(run(solve_args) for _ in range(5))
     t_imp = statistics.median(run([sys.executable, "-c", "import handpose"]) for _ in range(5))
     t_py = statistics.median(run([sys.executable, "-c", "pass"]) for _ in range(5))

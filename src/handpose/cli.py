@@ -1,4 +1,4 @@
-"""Command-line interface: ``handpose solve``, ``handpose objects``.
+"""Command-line interface: ``handpose solve``, ``handpose objects``, ``handpose hands``.
 
 Exit codes: 0 success; 2 bad input (one ``error: ...`` line on stderr); 3 a valid request
 that cannot be realized (the JSON is still written). Anything else is a bug.
@@ -68,7 +68,11 @@ def _add_inputs(p: argparse.ArgumentParser) -> None:
         choices=("closed_form", "numeric"),
         help="frictionless optimum: the theorem (default) or a numeric search",
     )
-    p.add_argument("--hand", metavar="NAME|none", help="hand to realize the grasp (default none)")
+    p.add_argument(
+        "--hand",
+        metavar="NAME|none",
+        help="hand to realize the grasp, e.g. allegro_right (default none; see 'handpose hands')",
+    )
     p.add_argument("--title", help="a name for the scene")
 
 
@@ -93,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     solve.add_argument("--quiet", action="store_true", help="print no summary")
 
     sub.add_parser("objects", help="list the shipped objects", description="List the shipped objects.")
+    sub.add_parser("hands", help="list the hand models", description="List the hand models in robots/.")
     return parser
 
 
@@ -165,6 +170,17 @@ def _cmd_objects(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_hands(args: argparse.Namespace) -> int:
+    from .hand import load_hand_spec, shipped_hands
+
+    for name in shipped_hands():
+        spec = load_hand_spec(name)
+        fingers = ", ".join(f"{k}={f.frame}" for k, f in spec.fingers.items())
+        print(f"{name:<14} {spec.description}")
+        print(f"{'':<14} fingertips {fingers}; tip radius {spec.tip_radius * 1000:g} mm")
+    return EXIT_OK
+
+
 def _show_warning(
     message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: str | None = None
 ) -> None:
@@ -180,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return EXIT_INPUT
-    commands = {"solve": _cmd_solve, "objects": _cmd_objects}
+    commands = {"solve": _cmd_solve, "objects": _cmd_objects, "hands": _cmd_hands}
     with warnings.catch_warnings():
         warnings.simplefilter("always")
         warnings.showwarning = _show_warning

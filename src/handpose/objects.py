@@ -251,8 +251,69 @@ def load_object(
         mass_v, mass_source, density = None, "default density", DEFAULT_DENSITY
 
     raw = _read_mesh(mesh_path)
-    mesh, hull, convex, watertight = _solid(raw, scale, str(mesh_path))
+    contacts = desc.get("contacts")
+    return _build(
+        raw,
+        name=name,
+        source=str(mesh_path),
+        scale=scale,
+        mass=mass_v,
+        density=density,
+        mass_source=mass_source,
+        description=str(desc.get("description", "")),
+        default_contacts=None if contacts is None else parse_points(contacts, f"contacts of '{name}'"),
+    )
 
+
+def object_from_mesh(
+    mesh: trimesh.Trimesh,
+    *,
+    name: str = "mesh",
+    scale: float = 1.0,
+    mass: float | None = None,
+    density: float | None = None,
+) -> RigidObject:
+    """Make a rigid object from an in-memory trimesh mesh (same rules as load_object).
+
+    Raises:
+        MeshError: empty, non-finite or flat mesh.
+        InputError: scale, mass or density not positive and finite, or both given.
+    """
+    if mass is not None and density is not None:
+        raise InputError("give either mass or density, not both")
+    if mass is not None:
+        mass_v, mass_source, dens = positive_number("mass", mass), "mass", None
+    elif density is not None:
+        mass_v, mass_source, dens = None, "density", positive_number("density", density)
+    else:
+        mass_v, mass_source, dens = None, "default density", DEFAULT_DENSITY
+    if len(getattr(mesh, "faces", ())) == 0:
+        raise MeshError(f"mesh '{name}' holds no triangles")
+    return _build(
+        mesh,
+        name=name,
+        source=f"(in memory: {name})",
+        scale=positive_number("scale", scale),
+        mass=mass_v,
+        density=dens,
+        mass_source=mass_source,
+    )
+
+
+def _build(
+    raw: trimesh.Trimesh,
+    *,
+    name: str,
+    source: str,
+    scale: float,
+    mass: float | None,
+    density: float | None,
+    mass_source: str,
+    description: str = "",
+    default_contacts: np.ndarray | None = None,
+) -> RigidObject:
+    """Hull, checks, warnings and mass properties of a raw (unprocessed) mesh."""
+    mesh, hull, convex, watertight = _solid(raw, scale, source)
     problems = []
     if not watertight:
         problems.append("not watertight")
@@ -262,9 +323,9 @@ def load_object(
         ratio = hull.volume / mesh.volume if watertight and mesh.volume > 0 else float("nan")
         extra = f" (hull volume {ratio:.3g} x the mesh's)" if math.isfinite(ratio) else ""
         warnings.warn(
-            f"mesh '{mesh_path.name}' is {' and '.join(problems)}: its convex hull is used{extra}",
+            f"mesh '{Path(source).name}' is {' and '.join(problems)}: its convex hull is used{extra}",
             HandposeWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
     size = float(np.ptp(np.asarray(hull.vertices), axis=0).max())
     if size < tol.size_warn_small or size > tol.size_warn_large:
@@ -272,32 +333,24 @@ def load_object(
             f"object '{name}' is {size:.4g} m across after scale {scale:g}: is the scale right? "
             "(contacts and sizes are in metres)",
             HandposeWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
-
     volume = float(hull.volume)
-    if mass_v is None:
-        mass_v = float(density) * volume
+    mass_v = float(density) * volume if mass is None else float(mass)
     density_v = mass_v / volume
     # trimesh's mass properties are exact for a closed triangle mesh (divergence theorem)
     hull.density = density_v
     com = np.asarray(hull.center_mass, dtype=float)
     inertia = np.asarray(hull.moment_inertia, dtype=float)  # about the COM, mesh axes
     inertia = 0.5 * (inertia + inertia.T)
-
-    contacts = desc.get("contacts")
-    default_contacts = None
-    if contacts is not None:
-        default_contacts = readonly(parse_points(contacts, f"contacts of '{name}'"))
-
     return RigidObject(
         name=name,
-        source=str(mesh_path),
+        source=source,
         scale=scale,
         mesh=mesh,
         hull=hull,
-        mass=float(mass_v),
-        density=float(density_v),
+        mass=mass_v,
+        density=density_v,
         mass_source=mass_source,
         volume=volume,
         com=readonly(com),
@@ -305,8 +358,8 @@ def load_object(
         convex=convex,
         watertight=watertight,
         size=size,
-        description=str(desc.get("description", "")),
-        default_contacts=default_contacts,
+        description=description,
+        default_contacts=None if default_contacts is None else readonly(default_contacts),
     )
 
 

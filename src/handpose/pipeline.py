@@ -107,8 +107,14 @@ def solve(scene: Scene) -> Solution:
     posture = _posture(grasp, scene, g)
     timings["posture"] = time.perf_counter() - t
 
-    hand = None  # hand_spec is always None until a hand model exists
-    del hand_spec
+    hand = None
+    if hand_spec is not None:
+        from .hand import load_hand
+        from .ik import solve_hand
+
+        t = time.perf_counter()
+        hand = solve_hand(load_hand(hand_spec), obj.hull, contacts, posture.rotation, obj.com)
+        timings["hand"] = time.perf_counter() - t
     return Solution(scene, obj, contacts, grasp, posture, hand, timings)
 
 
@@ -119,10 +125,11 @@ def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
     return optimal_posture(grasp, g, method=scene.method)
 
 
-def _hand_spec(name: str | None) -> Any:
-    """Return the hand description for a name, None for 'none'; refuse unknown names."""
+def _hand_spec(name: str | None) -> str | None:
+    """Return the hand's name (checked to exist) or None for 'none'."""
     if name is None or name == "none":
         return None
-    from .exceptions import UnknownName
+    from .hand import load_hand_spec
 
-    raise UnknownName("hand", name, ["none"])
+    load_hand_spec(name)  # raises UnknownName, naming the known hands
+    return name
