@@ -23,7 +23,8 @@ demo: $(VENV)/.demo
 	@mkdir -p $(OUT)
 	$(BIN)/handpose solve examples/box.toml --json $(OUT)/box.json
 	$(BIN)/handpose solve examples/paper_isosceles.toml --json $(OUT)/paper_isosceles.json
-	@echo "results written to: $(OUT)/box.json $(OUT)/paper_isosceles.json"
+	$(BIN)/handpose solve examples/box_friction.toml --json $(OUT)/box_friction.json
+	@echo "results written to: $(OUT)/box.json $(OUT)/paper_isosceles.json $(OUT)/box_friction.json"
 
 test: $(VENV)/.test
 	$(BIN)/python -m pytest
@@ -31,6 +32,7 @@ test: $(VENV)/.test
 bench: $(VENV)/.test
 	$(BIN)/python bench/bench_core.py
 	$(BIN)/python bench/bench_hand.py
+	$(BIN)/python bench/bench_friction.py
 
 lint: $(VENV)/.test
 	$(BIN)/python -m pip install -q ruff

@@ -69,6 +69,12 @@ def _add_inputs(p: argparse.ArgumentParser) -> None:
         help="frictionless optimum: the theorem (default) or a numeric search",
     )
     p.add_argument(
+        "--mu",
+        metavar="MU[,MU,...]",
+        help="Coulomb friction coefficient, one or one per contact: fingers that only push "
+        "(default: the paper's frictionless model)",
+    )
+    p.add_argument(
         "--hand",
         metavar="NAME|none",
         help="hand to realize the grasp, e.g. allegro_right (default none; see 'handpose hands')",
@@ -103,11 +109,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _scene_from_args(args: argparse.Namespace) -> Any:
     from .objects import parse_points
-    from .scene import Scene, load_scene, parse_posture
+    from .scene import Scene, load_scene, parse_mu, parse_posture
 
     scene = load_scene(args.scene) if args.scene else Scene()
     contacts = parse_points(args.contacts, "--contacts") if args.contacts is not None else None
     posture = parse_posture(args.posture) if args.posture is not None else None
+    mu = parse_mu(args.mu) if args.mu is not None else None
     return scene.override(
         object=args.object,
         scale=args.scale,
@@ -117,6 +124,7 @@ def _scene_from_args(args: argparse.Namespace) -> Any:
         posture=posture,
         gravity=args.gravity,
         method=args.method,
+        mu=mu,
         hand=args.hand,
         title=args.title,
     )

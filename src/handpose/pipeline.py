@@ -108,7 +108,7 @@ def solve(scene: Scene) -> Solution:
     timings["posture"] = time.perf_counter() - t
 
     hand = None
-    if hand_spec is not None:
+    if hand_spec is not None and posture.feasible:
         from .hand import load_hand
         from .ik import solve_hand
 
@@ -119,9 +119,13 @@ def solve(scene: Scene) -> Solution:
 
 
 def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
-    if scene.posture is not None:
-        phi, theta = (math.radians(a) for a in scene.posture)
-        return evaluate_posture(grasp, phi, theta, g)
+    given = None if scene.posture is None else tuple(math.radians(a) for a in scene.posture)
+    if scene.mu is not None:
+        from .friction import friction_result
+
+        return friction_result(grasp, scene.mu, g, given)
+    if given is not None:
+        return evaluate_posture(grasp, given[0], given[1], g)
     return optimal_posture(grasp, g, method=scene.method)
 
 

@@ -87,8 +87,10 @@ class FrictionDetails:
     Attributes:
         mu: (n,) friction coefficients.
         frictionless_cost: the paper's optimum (Mg)^2 / n [N^2].
-        frictionless_direction: (3,) the paper's optimal push direction.
-        angle_to_frictionless: angle between this posture's u and the paper's [rad].
+        frictionless_direction: (3,) the paper's optimal push direction: of the two
+            centroid-aligned ones (V(u) = V(-u)), the one nearer this posture.
+        angle_to_frictionless: angle between this posture's u and that direction [rad]
+            (None when not feasible).
         feasible_fraction: share of all gravity directions where the grasp can hold.
         normal_forces: (n,) normal force of each contact [N] (pushes are positive).
         friction_usage: (n,) ``|f_t| / (mu f_n)`` of each contact (0 when f_n = 0).
@@ -98,7 +100,7 @@ class FrictionDetails:
     mu: np.ndarray
     frictionless_cost: float
     frictionless_direction: np.ndarray
-    angle_to_frictionless: float
+    angle_to_frictionless: float | None
     feasible_fraction: float
     normal_forces: np.ndarray
     friction_usage: np.ndarray
@@ -119,9 +121,11 @@ class PostureResult:
         phi: paper angle of u [rad], in [0, pi].
         theta: paper azimuth of u [rad], in (-pi, pi].
         rotation: (3, 3) mesh -> world, ``rotation @ gravity_direction = (0, 0, -1)``.
-        cost: V = ||F||^2 of the forces [N^2].
-        cost_as_loaded: the same model's V with gravity along the mesh's -Z [N^2].
-        forces: (n, 3) force each contact applies to the object, mesh axes [N].
+        cost: V = ||F||^2 of the forces [N^2], or None when not feasible.
+        cost_as_loaded: the same model's V with gravity along the mesh's -Z [N^2], or None
+            when that posture is not feasible.
+        forces: (n, 3) force each contact applies to the object, mesh axes [N] (NaN when
+            not feasible).
         contact_forces: (n, 3) the same in the contact frames (Z = outward normal) [N].
         note: a remark for the user (e.g. every posture is optimal), or None.
         friction: the friction model's extra results, or None.
@@ -137,8 +141,8 @@ class PostureResult:
     phi: float
     theta: float
     rotation: np.ndarray
-    cost: float
-    cost_as_loaded: float
+    cost: float | None
+    cost_as_loaded: float | None
     forces: np.ndarray
     contact_forces: np.ndarray
     note: str | None = None

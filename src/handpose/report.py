@@ -28,7 +28,7 @@ def to_dict(sol: Solution) -> dict[str, Any]:
     from . import __version__
 
     obj, contacts, post = sol.object, sol.contacts, sol.posture
-    world = np.asarray(post.forces) @ np.asarray(post.rotation).T
+    world = np.asarray(post.forces) @ np.asarray(post.rotation).T if post.feasible else None
     posture: dict[str, Any] = {
         "mode": post.mode,
         "model": post.model,
@@ -56,7 +56,7 @@ def to_dict(sol: Solution) -> dict[str, Any]:
             }
         )
     forces = []
-    for k in range(len(contacts)):
+    for k in range(len(contacts) if post.feasible else 0):
         entry: dict[str, Any] = {
             "contact_frame": _list(post.contact_forces[k]),
             "object_frame": _list(post.forces[k]),
@@ -181,7 +181,7 @@ def summary(sol: Solution) -> str:
                 f"feasible on {fr.feasible_fraction * 100:.3g} % of directions"
             )
         else:
-            lines.append(f"friction  mu {_mu_text(fr.mu)}: no feasible posture: {fr.reason}")
+            lines.append(f"friction  mu {_mu_text(fr.mu)}: no feasible posture")
     if post.note:
         lines.append(f"note      {post.note}")
     if post.feasible:

@@ -1,0 +1,277 @@
+"""Coulomb friction: fixed-posture forces against Clarabel, the posture search, the limits."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from handpose.contacts import project_contacts
+from handpose.exceptions import InputError
+from handpose.friction import FrictionModel, fibonacci_sphere, friction_result, optimize_posture
+from handpose.grasp import build_grasp
+from handpose.objects import load_object
+from handpose.posture import direction_from_angles
+
+from .conftest import SHIPPED, contact_set, point_object, run_cli
+
+G = 9.81
+
+
+class Reference:
+    """The fixed-posture problem in cvxpy + Clarabel, written from the physics directly.
+
+    Variables: all contact forces f (3n). Constraints: L f = w (force and torque balance
+    against gravity), f_i . (-n_i) >= 0 and |f_i - f_in (-n_i)| <= mu_i f_in. Objective:
+    sum |f_i|^2. Parametrized by the wrench, so one problem serves every posture.
+    """
+
+    def __init__(self, grasp, mu):
+        n = grasp.n
+        self.grasp = grasp
+        self.f = cp.Variable(3 * n)
+        self.w = cp.Parameter(6)
+        normals = np.asarray(grasp.contacts.normals)
+        cons = [np.asarray(grasp.L) @ self.f == self.w]
+        for i in range(n):
+            fi = self.f[3 * i : 3 * i + 3]
+            fn = -normals[i] @ fi
+            cons += [fn >= 0, cp.SOC(mu[i] * fn, fi + fn * normals[i])]
+        self.problem = cp.Problem(cp.Minimize(cp.sum_squares(self.f)), cons)
+
+    def solve(self, u):
+        """(feasible, optimal value) at push direction u."""
+        self.w.value = np.asarray(self.grasp.wrench(u, G))
+        self.problem.solve(solver=cp.CLARABEL)
+        ok = self.problem.status == "optimal"
+        return ok, (self.problem.value if ok else math.inf)
+
+
+def random_grasp(rng, n=3):
+    """Contacts on a ball of radius 4 cm around an offset COM, outward normals."""
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    com = rng.uniform(-0.01, 0.01, 3)
+    obj = point_object(mass=rng.uniform(0.1, 1.0), com=com)
+    return build_grasp(obj, contact_set(0.04 * d, normals=d))
+
+
+def test_fixed_posture_matches_clarabel_on_random_grasps():
+    """Same optimal value within 1e-6 relative and same feasibility verdict, many grasps x postures."""
+    rng = np.random.default_rng(2024)
+    counts = {"feasible": 0, "infeasible": 0}
+    for _ in range(25):
+        n = int(rng.integers(3, 5))
+        grasp = random_grasp(rng, n)
+        mu = rng.uniform(0.2, 1.2, n)
+        model = FrictionModel(grasp, mu, G)
+        ref = Reference(grasp, mu)
+        U = fibonacci_sphere(12) @ np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        feasible, cost, _ = model.solve_many(U)
+        for k, u in enumerate(U):
+            ok, value = ref.solve(u)
+            assert ok == feasible[k]
+            single = model.solve(u)
+            assert single.feasible == ok
+            if ok:
+                assert cost[k] == pytest.approx(value, rel=1e-6)
+                assert single.cost == pytest.approx(value, rel=1e-6)
+                counts["feasible"] += 1
+            else:
+                counts["infeasible"] += 1
+    assert counts["feasible"] > 50 and counts["infeasible"] > 20
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_forces_balance_gravity_and_respect_the_cones(name):
+    """At the optimum: balance to 1e-9 relative, f_n >= 0 and |f_t| <= mu f_n."""
+    obj = load_object(name)
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    res = friction_result(grasp, 0.5, G)
+    assert res.feasible and res.model == "friction"
+    Mg = obj.mass * G
+    assert res.residual() < 1e-9 * Mg
+    fr = res.friction
+    assert (fr.normal_forces >= -1e-9 * Mg).all()
+    assert (fr.friction_usage <= 1 + 1e-7).all()
+    model = FrictionModel(grasp, 0.5, G)
+    assert model.cone_violation(res.forces) < 1e-9
+    assert res.cost == pytest.approx(float((np.asarray(res.forces) ** 2).sum()), rel=1e-12)
+    assert res.cost >= fr.frictionless_cost * (1 - 1e-12)
+
+
+@pytest.mark.parametrize("name, mu", [(n, m) for n in SHIPPED for m in (0.3, 0.8)])
+def test_no_direction_of_a_dense_sweep_does_better(name, mu):
+    """The global optimum is at most 1e-3 above the best of 20000 directions (in practice below)."""
+    obj = load_object(name)
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    model = FrictionModel(grasp, mu, G)
+    best = optimize_posture(model)
+    assert best.feasible
+    _, cost, _ = model.solve_many(fibonacci_sphere(20000))
+    assert best.cost <= cost.min() * (1 + 1e-3)
+    # and the reported cost is the independent reference's at that direction
+    ok, value = Reference(grasp, model.mu).solve(best.u)
+    assert ok and best.cost == pytest.approx(value, rel=1e-6)
+
+
+def test_random_grasps_global_optimum():
+    """Random grasps with mu 0.3-1: the search beats a 10000-direction sweep (within 1e-3)."""
+    rng = np.random.default_rng(7)
+    for _ in range(8):
+        grasp = random_grasp(rng)
+        model = FrictionModel(grasp, rng.uniform(0.3, 1.0), G)
+        best = optimize_posture(model)
+        feasible, cost, _ = model.solve_many(fibonacci_sphere(10000))
+        assert best.feasible == feasible.any()
+        if best.feasible:
+            assert best.cost <= cost.min() * (1 + 1e-3)
+
+
+def test_resting_on_the_fingers_gives_the_papers_optimum():
+    """Three contacts under a ball: the paper's equal shares Mg u/n fit the cones; V = (Mg)^2/3."""
+    obj = load_object("sphere")
+    r = 0.035
+    pts = [
+        [r * math.sin(0.5) * math.cos(a), r * math.sin(0.5) * math.sin(a), -r * math.cos(0.5)]
+        for a in (0, 2.1, 4.2)
+    ]
+    grasp = build_grasp(obj, project_contacts(obj, pts))
+    res = friction_result(grasp, 0.6, G)
+    Mg = obj.mass * G
+    assert res.cost == pytest.approx(Mg**2 / 3, rel=1e-6)
+    # the object rests on the fingers (pushed up, the centroid below the COM) with the
+    # paper's equal shares, which fit in the cones there
+    u = res.push_direction
+    assert u[2] > 0.999
+    np.testing.assert_allclose(res.forces, np.tile(Mg * u / 3, (3, 1)), atol=1e-5 * Mg)
+    assert res.friction.angle_to_frictionless < 1e-3
+
+
+@pytest.mark.parametrize("name", ["box", "egg", "bottle"])
+def test_cost_never_increases_with_friction(name):
+    """More friction can only help: the optimal cost is non-increasing in mu."""
+    obj = load_object(name)
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    costs = []
+    for mu in (0.1, 0.2, 0.3, 0.5, 0.8, 1.2, 2.0):
+        best = optimize_posture(FrictionModel(grasp, mu, G))
+        costs.append(best.cost if best.feasible else math.inf)
+    for a, b in zip(costs, costs[1:]):
+        assert b <= a * (1 + 1e-6), costs
+
+
+def normal_force_balance_matrix(grasp):
+    """(6, 6) matrix of [forces; torques] for normal-only forces lambda_i and the weight u.
+
+    Balance with frictionless contacts reads M (lambda, u) = 0 with lambda_i the normal
+    force magnitudes; if M is nonsingular only lambda = 0, u = 0 solves it: no posture.
+    """
+    inward = -np.asarray(grasp.contacts.normals)
+    com = np.asarray(grasp.object.com)
+    P = np.asarray(grasp.contacts.positions) - com
+    Mg = grasp.weight(G)
+    M = np.zeros((6, 6))
+    M[:3, :3] = inward.T
+    M[3:, :3] = np.cross(P, inward).T
+    M[:3, 3:] = -Mg * np.eye(3)
+    return M
+
+
+def test_frictionless_side_contacts_cannot_hold_at_any_posture(tmp_path):
+    """Mu = 0, contacts on three side faces of a box at generic heights: no posture holds.
+
+    Why: normal-only forces and the weight must satisfy six balance equations in six
+    unknowns (three normal forces, the weight's direction), and that matrix is nonsingular.
+    """
+    obj = load_object("box")
+    pts = [[-0.03, 0.0, 0.02], [0.03, 0.01, 0.035], [0.0, 0.04, -0.01]]
+    grasp = build_grasp(obj, project_contacts(obj, pts))
+    sv = np.linalg.svd(normal_force_balance_matrix(grasp), compute_uv=False)
+    assert sv.min() > 1e-3 * sv.max()
+    res = friction_result(grasp, 0.0, G)
+    assert not res.feasible and "mu = 0" in res.friction.reason
+    out = tmp_path / "r.json"
+    r = run_cli(
+        "solve",
+        "--object",
+        "box",
+        "--mu",
+        "0",
+        "--contacts=" + ";".join(",".join(map(str, p)) for p in pts),
+        "--json",
+        str(out),
+    )
+    assert r.returncode == 3 and r.stderr.count("\n") == 1
+    doc = json.loads(out.read_text())
+    assert doc["posture"]["feasible"] is False and doc["posture"]["reason"]
+    assert doc["posture"]["cost"] is None and doc["forces"] == []
+
+
+def test_squeezing_makes_every_posture_feasible():
+    """Two opposing contacts with friction can squeeze: every direction holds."""
+    obj = load_object("sphere")
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    model = FrictionModel(grasp, 0.8, G)
+    assert model.squeeze_margin() > 0
+    best = optimize_posture(model)
+    assert best.feasible_fraction == 1.0
+    feasible, _, _ = model.solve_many(fibonacci_sphere(2000))
+    assert feasible.all()
+
+
+def test_a_small_feasible_cap_is_found():
+    """Little friction: only a small cap of directions holds; the search still finds its best."""
+    obj = load_object("cylinder")
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    model = FrictionModel(grasp, 0.05, G)
+    best = optimize_posture(model)
+    assert best.feasible and best.feasible_fraction < 0.01
+    feasible, cost, _ = model.solve_many(fibonacci_sphere(50000))
+    assert 0 < feasible.mean() < 0.01
+    assert best.cost <= cost.min() * (1 + 1e-3)
+
+
+def test_given_posture_is_evaluated():
+    """--posture with --mu evaluates the friction optimum there."""
+    obj = load_object("box")
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    res = friction_result(grasp, 0.5, G, posture=(math.radians(100), math.radians(10)))
+    u = direction_from_angles(math.radians(100), math.radians(10))
+    ok, value = Reference(grasp, np.full(3, 0.5)).solve(u)
+    assert res.mode == "given" and res.feasible == ok
+    assert res.cost == pytest.approx(value, rel=1e-6)
+
+
+def test_bad_mu_is_refused():
+    """Mu must be finite, >= 0, one value or one per contact."""
+    grasp = random_grasp(np.random.default_rng(0))
+    for bad in (-0.1, math.nan, [0.5, 0.5]):
+        with pytest.raises(InputError):
+            FrictionModel(grasp, bad, G)
+
+
+def test_cli_friction_json_fields():
+    """The JSON of a friction solve: model, frictionless cost, angle, fraction, per-contact data."""
+    r = run_cli("solve", "--object", "egg", "--mu", "0.5", "--json", "-")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    p = doc["posture"]
+    assert p["model"] == "friction" and p["feasible"] is True
+    assert p["frictionless_cost"] == pytest.approx((doc["object"]["mass"] * G) ** 2 / 3)
+    assert 0 <= p["angle_to_frictionless"] <= math.pi and 0 < p["feasible_fraction"] <= 1
+    assert p["cost"] >= p["frictionless_cost"]
+    for f in doc["forces"]:
+        assert f["normal_force"] >= 0 and 0 <= f["friction_usage"] <= 1 + 1e-7
+    s = run_cli("solve", "--object", "egg", "--mu", "0.5")
+    assert "friction  mu 0.5" in s.stdout and "deg from the paper's posture" in s.stdout
+
+
+@pytest.mark.parametrize("mu", ["-1", "abc", "0.5,0.5", "inf"])
+def test_cli_bad_mu_exit_2(mu):
+    """Malformed --mu values are bad input: exit 2, one error line."""
+    r = run_cli("solve", "--object", "box", f"--mu={mu}")
+    assert r.returncode == 2 and r.stderr.startswith("error: ") and r.stderr.count("\n") == 1
