@@ -19,12 +19,16 @@ $(VENV)/.test: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install -q -e '.[test,plot]'
 	touch $@
 
+# the demo scenes: each gives out/<scene>.json, .html (3-D page) and .png (posture map)
+SCENES := box paper_isosceles box_friction
+
 demo: $(VENV)/.demo
 	@mkdir -p $(OUT)
-	$(BIN)/handpose solve examples/box.toml --json $(OUT)/box.json
-	$(BIN)/handpose solve examples/paper_isosceles.toml --json $(OUT)/paper_isosceles.json
-	$(BIN)/handpose solve examples/box_friction.toml --json $(OUT)/box_friction.json
-	@echo "results written to: $(OUT)/box.json $(OUT)/paper_isosceles.json $(OUT)/box_friction.json"
+	@for s in $(SCENES); do \
+	  echo "== $$s"; \
+	  $(BIN)/handpose solve examples/$$s.toml --json $(OUT)/$$s.json --html $(OUT)/$$s.html --plot $(OUT)/$$s.png || exit $$?; \
+	done
+	@echo "results in $(OUT)/: $(foreach s,$(SCENES),$(s).json $(s).html $(s).png)"
 
 test: $(VENV)/.test
 	$(BIN)/python -m pytest
@@ -33,6 +37,7 @@ bench: $(VENV)/.test
 	$(BIN)/python bench/bench_core.py
 	$(BIN)/python bench/bench_hand.py
 	$(BIN)/python bench/bench_friction.py
+	$(BIN)/python bench/bench_view.py
 
 lint: $(VENV)/.test
 	$(BIN)/python -m pip install -q ruff

@@ -1,4 +1,4 @@
-"""Command-line interface: ``handpose solve``, ``handpose objects``, ``handpose hands``.
+"""Command-line interface: ``handpose solve``, ``view``, ``objects``, ``hands``.
 
 Exit codes: 0 success; 2 bad input (one ``error: ...`` line on stderr); 3 a valid request
 that cannot be realized (the JSON is still written). Anything else is a bug.
@@ -100,8 +100,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_inputs(solve)
     solve.add_argument("--json", metavar="PATH|-", help="write the JSON result ('-' for stdout)")
+    solve.add_argument("--html", metavar="PATH", help="write the 3-D scene as a self-contained HTML page")
+    solve.add_argument("--plot", metavar="PATH.png", help="write the posture map (needs matplotlib)")
     solve.add_argument("--quiet", action="store_true", help="print no summary")
 
+    view = sub.add_parser(
+        "view",
+        help="show the solved scene in a live 3-D viewer (127.0.0.1)",
+        description="Solve, then serve the 3-D scene on 127.0.0.1 until Ctrl-C.",
+    )
+    _add_inputs(view)
     sub.add_parser("objects", help="list the shipped objects", description="List the shipped objects.")
     sub.add_parser("hands", help="list the hand models", description="List the hand models in robots/.")
     return parser
@@ -152,18 +160,47 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     from .report import summary, to_json
 
     _check_output(args.json, "the JSON")
+    _check_output(args.html, "the page")
+    _check_output(args.plot, "the plot")
+    if args.plot and not args.plot.lower().endswith(".png"):
+        from .exceptions import InputError
+
+        raise InputError(f"--plot writes a PNG image: give a path ending in .png, got '{args.plot}'")
     scene = _scene_from_args(args)
     sol = solve(scene)
+    extra = []
+    if args.html:
+        from .viewer import export_html
+
+        info = export_html(sol, args.html)
+        extra.append(f"page      {args.html} (force arrows: 1 N = {info.force_scale * 1000:.3g} mm)")
+    if args.plot:
+        from .plot import plot_posture_map
+
+        plot_posture_map(sol, args.plot)
+        extra.append(f"plot      {args.plot}")
     if args.json == "-":
         sys.stdout.write(to_json(sol))
     else:
         if args.json:
             write_atomic(args.json, to_json(sol))
+            extra.append(f"json      {args.json}")
         if not args.quiet:
-            sys.stdout.write(summary(sol))
+            sys.stdout.write(summary(sol) + "".join(line + "\n" for line in extra))
     if not sol.realized:
         sys.stderr.write(f"error: not realized: {sol.reason}\n")
         return EXIT_UNREALIZED
+    return EXIT_OK
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from .pipeline import solve
+    from .report import summary
+    from .viewer import serve
+
+    sol = solve(_scene_from_args(args))
+    sys.stdout.write(summary(sol))
+    serve(sol)
     return EXIT_OK
 
 
@@ -192,7 +229,11 @@ def _cmd_hands(args: argparse.Namespace) -> int:
 def _show_warning(
     message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: str | None = None
 ) -> None:
-    sys.stderr.write(f"warning: {message}\n")
+    """Print handpose's own warnings as one line; libraries' deprecation notes are dropped."""
+    from .exceptions import HandposeWarning
+
+    if issubclass(category, HandposeWarning):
+        sys.stderr.write(f"warning: {message}\n")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -204,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return EXIT_INPUT
-    commands = {"solve": _cmd_solve, "objects": _cmd_objects, "hands": _cmd_hands}
+    commands = {"solve": _cmd_solve, "view": _cmd_view, "objects": _cmd_objects, "hands": _cmd_hands}
     with warnings.catch_warnings():
         warnings.simplefilter("always")
         warnings.showwarning = _show_warning
@@ -214,6 +255,9 @@ def main(argv: list[str] | None = None) -> int:
             text = " ".join(str(err).split())
             sys.stderr.write(f"error: {text}\n")
             return err.exit_code
+        except KeyboardInterrupt:
+            sys.stderr.write("error: interrupted\n")
+            return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

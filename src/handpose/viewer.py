@@ -1,0 +1,385 @@
+"""The 3-D scene of a solution (meshcat), its self-contained HTML page and a live view.
+
+The scene is built from a :class:`~handpose.pipeline.Solution` (nothing is solved again):
+the object at its posture (semi-transparent), the hand at its IK configuration, the
+contacts, the contact forces (one length scale for all arrows), the weight at the COM, the
+COM and contact-centroid markers, the vertical line through the COM that shows the paper's
+result at a glance, and each contact's friction cone when the friction model was used.
+World frame: gravity along -Z, the COM at the origin.
+
+The HTML page is written without a server: a recording meshcat "window" keeps the scene
+commands (as meshcat's own server would) and the page inlines meshcat's viewer script and
+each command as a ``data:`` URL, so it opens from ``file://`` with the network off.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import time
+from dataclasses import dataclass
+from importlib.resources import files
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ._io import write_atomic
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .pipeline import Solution
+
+COLORS = {
+    "object": 0x8FB8DE,
+    "hand": 0xD8D8D8,
+    "contact": 0xE4572E,
+    "force": 0xE4572E,
+    "weight": 0x222222,
+    "com": 0x222222,
+    "centroid": 0x2E86AB,
+    "vertical": 0x2E86AB,
+    "cone": 0xF3A712,
+}
+
+
+@dataclass(frozen=True)
+class SceneInfo:
+    """What the scene shows, for legends and summaries.
+
+    Attributes:
+        force_scale: arrow length per newton [m/N], the same for every arrow.
+        size: the object's size [m] the markers are scaled to.
+        camera: (3,) camera position, world frame [m] (it looks at the origin, the COM).
+        paths: the scene paths set, e.g. ``meshcat/object``, ``meshcat/hand/link_1.0_0``.
+    """
+
+    force_scale: float
+    size: float
+    camera: np.ndarray
+    paths: tuple[str, ...]
+
+
+class RecordingWindow:
+    """A meshcat window that records the scene instead of sending it to a server.
+
+    It keeps, per path, the last object, transform and properties, like meshcat's own
+    zmq server, and writes them into a static page.
+    """
+
+    def __init__(self) -> None:
+        from meshcat.servers.tree import SceneTree
+
+        self.tree = SceneTree()
+        self.order: list[str] = []
+
+    def send(self, command: Any) -> None:
+        """Record one meshcat command (SetObject, SetTransform, SetProperty, Delete)."""
+        import umsgpack
+        from meshcat.servers.tree import find_node
+
+        data = command.lower()
+        packed = umsgpack.packb(data)
+        path = [p for p in data["path"].split("/") if p]
+        node = find_node(self.tree, path)
+        kind = data["type"]
+        if kind == "set_object":
+            node.object = packed
+            node.properties = []
+            self.order.append("/".join(path))
+        elif kind == "set_transform":
+            node.transform = packed
+        elif kind == "set_property":
+            node.properties.append(packed)
+        elif kind == "delete" and path:
+            parent = find_node(self.tree, path[:-1])
+            parent.pop(path[-1], None)
+
+    def commands(self) -> list[bytes]:
+        """The recorded commands, in the order meshcat's server would replay them."""
+        from meshcat.servers.tree import walk
+
+        out: list[bytes] = []
+        for node in walk(self.tree):
+            if node.object is not None:
+                out.append(node.object)
+            out.extend(node.properties)
+            if node.transform is not None:
+                out.append(node.transform)
+        return out
+
+
+PAGE = """<!DOCTYPE html>
+<html>
+<head>
+<meta charset="utf-8">
+<title>{title}</title>
+<style>
+  body {{ margin: 0; }}
+  #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+  #legend {{ position: absolute; left: 12px; top: 10px; max-width: 46em; padding: 8px 12px;
+             font: 13px/1.45 sans-serif; color: #111; background: rgba(255,255,255,0.82);
+             border-radius: 6px; }}
+  #legend b {{ font-size: 14px; }}
+  .sw {{ display: inline-block; width: 10px; height: 10px; border-radius: 2px;
+         margin: 0 4px 0 10px; vertical-align: baseline; }}
+</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<div id="legend">{legend}</div>
+<script>
+{viewer_js}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+window.handposeCommands = {count};
+window.handposeApplied = 0;
+window.handposeErrors = [];
+var handposeScene = {commands};
+handposeScene.reduce(function (chain, uri) {{
+  return chain.then(function () {{ return fetch(uri); }})
+    .then(function (res) {{ return res.arrayBuffer(); }})
+    .then(function (buffer) {{
+      viewer.handle_command_bytearray(new Uint8Array(buffer));
+      window.handposeApplied += 1;
+    }})
+    .catch(function (err) {{ window.handposeErrors.push(String(err)); }});
+}}, Promise.resolve());
+</script>
+</body>
+</html>
+"""
+
+
+def _swatch(color: int, text: str) -> str:
+    return f'<span class="sw" style="background:#{color:06x}"></span>{html.escape(text)}'
+
+
+def _legend(sol: Solution, info: SceneInfo) -> str:
+    post = sol.posture
+    lines = [f"<b>{html.escape(sol.scene.title or sol.object.name)}</b>"]
+    model = "Coulomb friction" if post.friction is not None else "push or pull (Ito et al. 2009)"
+    if post.feasible and post.cost is not None:
+        lines.append(
+            f"{post.mode} posture, {model}: V = {post.cost:.4g} N&sup2;"
+            + (f" (paper: {post.friction.frictionless_cost:.4g} N&sup2;)" if post.friction else "")
+        )
+    else:
+        lines.append(f"{model}: no feasible posture")
+    lines.append(
+        f"gravity along &minus;Z; forces: 1 N = {info.force_scale * 1000:.3g} mm; "
+        f"weight {sol.object.mass * post.gravity:.3g} N"
+    )
+    keys = [
+        _swatch(COLORS["force"], "contact forces"),
+        _swatch(COLORS["weight"], "weight at the COM"),
+        _swatch(COLORS["centroid"], "contact centroid / vertical through the COM"),
+    ]
+    if post.friction is not None:
+        keys.append(_swatch(COLORS["cone"], "friction cones"))
+    if sol.hand is not None:
+        keys.append(_swatch(COLORS["hand"], f"{sol.hand.name}" + ("" if sol.hand.ok else " (not valid)")))
+    lines.append(" ".join(keys))
+    return "<br>".join(lines)
+
+
+def _material(color: int, opacity: float = 1.0) -> Any:
+    from meshcat.geometry import MeshLambertMaterial
+
+    return MeshLambertMaterial(color=color, opacity=opacity, transparent=opacity < 1.0)
+
+
+def _mesh_geometry(vertices: np.ndarray, faces: np.ndarray) -> Any:
+    from meshcat.geometry import TriangularMeshGeometry
+
+    return TriangularMeshGeometry(np.asarray(vertices, dtype=np.float32), np.asarray(faces, dtype=np.uint32))
+
+
+def _align_y(direction: np.ndarray) -> np.ndarray:
+    """Rotation taking +Y (meshcat cylinders' axis) to a unit direction."""
+    from .grasp import rotation_between
+
+    return rotation_between(np.array([0.0, 1.0, 0.0]), direction)
+
+
+def _pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def _arrow(vis: Any, tail: np.ndarray, vector: np.ndarray, radius: float, color: int) -> None:
+    """A shaft and a head from tail along vector (both in the world frame)."""
+    from meshcat.geometry import Cylinder, Mesh
+
+    length = float(np.linalg.norm(vector))
+    if length < 1e-9:
+        return
+    d = vector / length
+    head = min(length * 0.35, 6 * radius)
+    R = _align_y(d)
+    shaft = max(length - head, 1e-6)
+    vis["shaft"].set_object(Mesh(Cylinder(shaft, radius), _material(color)))
+    vis["shaft"].set_transform(_pose(R, tail + d * shaft / 2))
+    vis["head"].set_object(Mesh(Cylinder(head, radiusTop=0.0, radiusBottom=2.2 * radius), _material(color)))
+    vis["head"].set_transform(_pose(R, tail + d * (shaft + head / 2)))
+
+
+def build_scene(vis: Any, sol: Solution) -> SceneInfo:
+    """Draw a solution into a meshcat Visualizer (a live one or a recording one).
+
+    Returns:
+        What was drawn, with the force scale and the camera position.
+    """
+    from meshcat.geometry import Cylinder, Mesh, Sphere
+
+    from .ik import object_pose_of
+
+    obj, contacts, post = sol.object, sol.contacts, sol.posture
+    size = obj.size
+    To = sol.hand.object_pose if sol.hand is not None else object_pose_of(post.rotation, obj.com)
+    To = np.asarray(To)
+    R, t = To[:3, :3], To[:3, 3]
+    paths = []
+
+    def put(name: str, geometry: Any, material: Any, pose: np.ndarray | None = None) -> None:
+        node = vis[name]
+        node.set_object(Mesh(geometry, material))
+        if pose is not None:
+            node.set_transform(pose)
+        paths.append(f"meshcat/{name}")
+
+    put("object", _mesh_geometry(obj.mesh.vertices, obj.mesh.faces), _material(COLORS["object"], 0.45), To)
+
+    # the hand at its configuration: each visual mesh, placed by forward kinematics
+    if sol.hand is not None:
+        from .hand import load_hand
+
+        hand = load_hand(sol.hand.name)
+        data = hand.model.createData()
+        import pinocchio as pin
+
+        pin.forwardKinematics(hand.model, data, np.asarray(sol.hand.q))
+        for g in hand.geometry:
+            pose = data.oMi[g.joint].homogeneous @ g.placement
+            put(f"hand/{g.name}", _mesh_geometry(g.vertices, g.faces), _material(COLORS["hand"]), pose)
+
+    # contacts and forces (world frame); arrows end at the contact they act on
+    p_world = np.asarray(contacts.positions) @ R.T + t
+    marker = 0.035 * size
+    forces = np.asarray(post.forces) @ R.T if post.feasible else np.zeros((len(contacts), 3))
+    weight = obj.mass * post.gravity
+    largest = max(float(np.linalg.norm(forces, axis=1).max(initial=0.0)), weight, 1e-9)
+    scale = 0.6 * size / largest  # [m/N]
+    for k, p in enumerate(p_world):
+        put(f"contacts/{k}", Sphere(marker * 0.6), _material(COLORS["contact"]), _pose(np.eye(3), p))
+        if post.feasible:
+            v = forces[k] * scale
+            _arrow(vis[f"forces/{k}"], p - v, v, 0.012 * size, COLORS["force"])
+            paths.append(f"meshcat/forces/{k}")
+    # the weight at the COM (the world origin), the COM, the centroid, the vertical line
+    _arrow(vis["weight"], np.zeros(3), np.array([0.0, 0.0, -weight * scale]), 0.014 * size, COLORS["weight"])
+    paths.append("meshcat/weight")
+    put("com", Sphere(marker * 0.7), _material(COLORS["com"]), _pose(np.eye(3), np.zeros(3)))
+    centroid = np.asarray(contacts.centroid) @ R.T + t
+    put("centroid", Sphere(marker * 0.7), _material(COLORS["centroid"]), _pose(np.eye(3), centroid))
+    put(
+        "vertical",
+        Cylinder(2.4 * size, 0.004 * size),
+        _material(COLORS["vertical"], 0.7),
+        _pose(_align_y(np.array([0.0, 0.0, 1.0])), np.zeros(3)),
+    )
+
+    # friction cones: the forces a contact may apply, around its inward normal
+    if post.friction is not None:
+        n_world = np.asarray(contacts.normals) @ R.T
+        height = 0.35 * size
+        for k, (p, n) in enumerate(zip(p_world, n_world)):
+            mu = float(post.friction.mu[k])
+            if mu <= 0:
+                continue
+            radius = height * mu
+            # apex at the contact, opening into the object along -n
+            cone = Cylinder(height, radiusTop=0.0, radiusBottom=radius)
+            pose = _pose(_align_y(n), p - n * height / 2)
+            put(f"cones/{k}", cone, _material(COLORS["cone"], 0.35), pose)
+
+    # the camera: looking at the COM from the front-right, above, at ~2.3 object sizes;
+    # its frame is Y-up: world (x, y, z) -> (x, z, -y)
+    camera = np.array([1.2, -1.7, 1.0]) * size
+    vis_root = _root(vis)
+    vis_root["/Cameras/default/rotated/<object>"].set_property("position", [camera[0], camera[2], -camera[1]])
+    vis_root["/Axes"].set_property("visible", False)  # the COM sits at the origin: no triad there
+    vis_root["/Grid"].set_property("visible", False)  # nothing rests on a floor here
+    return SceneInfo(force_scale=scale, size=size, camera=camera, paths=tuple(paths))
+
+
+def _root(vis: Any) -> Any:
+    """A view of the same window at the tree's root (for /Cameras, /Axes, /Grid)."""
+    from meshcat.path import Path
+    from meshcat.visualizer import Visualizer
+
+    class _Root:
+        def __getitem__(self, path: str) -> Any:
+            return Visualizer.view_into(vis.window, Path(tuple(p for p in path.split("/") if p)))
+
+    return _Root()
+
+
+def scene_html(sol: Solution) -> tuple[str, SceneInfo]:
+    """The self-contained HTML page of a solution, and what it shows."""
+    from meshcat.visualizer import Visualizer
+
+    window = RecordingWindow()
+    vis = Visualizer(window=window)
+    info = build_scene(vis, sol)
+    commands = window.commands()
+    uris = ",\n".join(
+        '"data:application/octet-binary;base64,' + base64.b64encode(c).decode("ascii") + '"' for c in commands
+    )
+    viewer_js = (files("meshcat") / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
+    viewer_js = viewer_js.replace("</script", "<\\/script")
+    page = PAGE.format(
+        title=html.escape(f"handpose: {sol.scene.title or sol.object.name}"),
+        legend=_legend(sol, info),
+        viewer_js=viewer_js,
+        count=len(commands),
+        commands="[\n" + uris + "\n]",
+    )
+    return page, info
+
+
+def export_html(sol: Solution, path: str) -> SceneInfo:
+    """Write the solution's page to ``path`` atomically; return what it shows."""
+    page, info = scene_html(sol)
+    write_atomic(path, page)
+    return info
+
+
+def serve(sol: Solution, *, quiet: bool = False) -> None:
+    """Show the solution in a live meshcat viewer on 127.0.0.1 until Ctrl-C."""
+    import contextlib
+    import io
+
+    from meshcat.visualizer import Visualizer
+
+    with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its own banner
+        vis = Visualizer()
+    try:
+        info = build_scene(vis, sol)
+        print(
+            f"handpose view: {vis.url()}  (1 N = {info.force_scale * 1000:.3g} mm; Ctrl-C to stop)",
+            flush=True,
+        )
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        proc = getattr(vis.window, "server_proc", None)
+        if proc is not None:
+            proc.terminate()
+            with contextlib.suppress(Exception):
+                proc.wait(timeout=5)
+    if not quiet:
+        print("handpose view: stopped", flush=True)
