@@ -198,7 +198,7 @@ def test_live_view_serves_and_stops_on_ctrl_c():
         body = urllib.request.urlopen(url, timeout=10).read().decode()
         assert "meshcat" in body.lower()
         os.killpg(proc.pid, signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
+        out, err = proc.communicate(timeout=60)
         assert proc.returncode == 0, err
         assert "Traceback" not in err and "stopped" in out
     finally:

@@ -5,10 +5,11 @@ hand's wrist is free (a free-flyer root). For each assignment of fingers to cont
 
 1. the wrist is fitted from a pre-grasp posture: a weighted best-fit rigid transform of its
    fingertip centres onto the targets ``p_i + r n_i`` and of its pads onto ``-n_i``;
-2. damped least squares moves all joints (wrist with ``pin.integrate``, fingers clipped to
-   their limits every step) to reach the targets exactly, with secondary tasks: pads facing
-   the contacts, links kept out of the object (sample points of the visual meshes against
-   the hull's facet planes), the idle fingers near their rest posture;
+2. prioritized damped least squares moves all joints (the wrist with ``pin.integrate``):
+   (1) reach the targets, (2) keep the links out of the object (fcl signed distances between
+   each link's convex hull and the object's hull, one witness row per link), (3) turn the
+   pads towards the contacts and the idle fingers towards their rest posture. Joints at a
+   limit that a step would push further out are frozen, so limits hold exactly;
 3. the result is checked exactly: position errors, limits, pads facing the contacts, and the
    clearance of every non-fingertip link from the object with python-fcl on the visual meshes.
 
@@ -31,7 +32,7 @@ from .hand import GRASP_FINGERS, HandModel
 
 POSITION_TOL = 1e-4  # [m] largest fingertip error of a valid grasp (0.1 mm)
 CONVERGED = 1e-7  # [m] the IK's own stopping threshold
-MARGIN = 0.002  # [m] clearance the IK keeps between the hand's sample points and the object
+MARGIN = 0.002  # [m] clearance the IK keeps between the links' hulls and the object
 PAD_FIT_LENGTH = 0.03  # [m] lever arm that weighs pad directions in the wrist fit
 MAX_ITERATIONS = 100  # per finger assignment
 TOTAL_ITERATIONS = 130  # for all assignments of one grasp (bounds the time of a failure)
@@ -40,10 +41,10 @@ ABORT_AFTER = 30  # iterations after which a start still ABORT_ERROR away is giv
 ABORT_ERROR = 0.001  # [m]
 FAR = 4 * MARGIN  # [m] a link this far from the object is measured only every RECHECK_FAR steps
 RECHECK_FAR = 4
-IK_PLANES = 160  # facet planes of the object the IK's clearance task looks at
+IK_PLANES = 160  # facet planes of the object's quick signed-distance proxy
 DAMPING = 0.0  # [m^2] of the level-1 least squares (undamped: MAX_STEP bounds its steps)
 MAX_STEP = 0.1  # [rad or m] largest change of one coordinate per iteration
-SECONDARY_GAIN = 0.3  # fraction of the level-2 step taken per iteration
+SECONDARY_GAIN = 0.3  # fraction of the level-3 (pads, rest posture) step taken per iteration
 SECONDARY_DAMPING = 1e-2  # of the pad / rest-posture level
 CLEARANCE_DAMPING = 1e-5  # of the clearance level
 STALL = 1e-4  # change of the pad / rest error per iteration below which it has stalled

@@ -376,6 +376,10 @@ def serve(sol: Solution, *, quiet: bool = False) -> None:
     except KeyboardInterrupt:
         pass
     finally:
+        # close the request socket without lingering (a pending message would make pyzmq
+        # wait at exit), then stop meshcat's server
+        with contextlib.suppress(Exception):
+            vis.window.zmq_socket.close(linger=0)
         proc = getattr(vis.window, "server_proc", None)
         if proc is not None:
             proc.terminate()
