@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ._lsq import prioritized_step
 from .contacts import ContactSet
 from .hand import GRASP_FINGERS, HandModel
 
@@ -362,7 +363,7 @@ class GraspIK:
         """Why tip centres (thumb, index, middle) cannot be reached by any posture, or None.
 
         Index and middle tips closer than two radii would overlap; a thumb farther from the
-        other tips than the hand's span (sampled over its joint space) cannot reach.
+        other tips than the hand's kinematic chains are long cannot reach.
         """
         gap = float(np.linalg.norm(targets[1] - targets[2]))
         if gap < 2 * self.r:
@@ -374,27 +375,31 @@ class GraspIK:
         if reach > self.span:
             return (
                 f"the contacts are too far apart for the hand: the thumb would have to be "
-                f"{reach * 1000:.0f} mm from the other fingertips; it reaches at most "
-                f"{self.span * 1000:.0f} mm"
+                f"{reach * 1000:.0f} mm from the other fingertips; its fingers are not long enough "
+                f"for more than {self.span * 1000:.0f} mm"
             )
         return None
 
     @functools.cached_property
     def span(self) -> float:
-        """Largest thumb-to-index or thumb-to-middle tip distance over the joint space [m]."""
-        import pinocchio as pin
+        """An upper bound of the thumb-to-index and thumb-to-middle tip distance [m].
 
-        rng = np.random.default_rng(0)
-        q = self.hand.neutral()
-        lo, hi = self.hand.lower[7:], self.hand.upper[7:]
-        best = 0.0
-        for _ in range(4000):
-            q[7:] = rng.uniform(lo, hi)
-            pin.forwardKinematics(self.model, self.data, q)
-            pin.updateFramePlacements(self.model, self.data)
-            P = [self.data.oMf[f].translation for f in self.frames]
-            best = max(best, float(np.linalg.norm(P[0] - P[1])), float(np.linalg.norm(P[0] - P[2])))
-        return best * 1.02  # sampling misses the extreme corners by a little
+        The lengths of the two kinematic chains from the thumb tip to the root and from the
+        root to the other tip, added: no posture can put the tips farther apart.
+        """
+        model = self.model
+
+        def chain(frame_id: int) -> float:
+            f = model.frames[frame_id]
+            length = float(np.linalg.norm(f.placement.translation))
+            j = f.parentJoint
+            while j > 1:  # up to the free-flyer
+                length += float(np.linalg.norm(model.jointPlacements[j].translation))
+                j = model.parents[j]
+            return length
+
+        thumb = chain(self.frames[0])
+        return thumb + max(chain(self.frames[1]), chain(self.frames[2]))
 
     # ---- kinematics helpers ----
     def _fk(self, q: np.ndarray) -> None:
@@ -414,52 +419,6 @@ class GraspIK:
         qv = np.zeros(self.hand.nv)
         qv[self.v_of_q_v] = q[self.v_of_q_q]
         return qv
-
-    def _step(
-        self, levels: list[tuple[np.ndarray, np.ndarray, float, float]], qv: np.ndarray, frozen: np.ndarray
-    ) -> np.ndarray:
-        """One prioritized damped least-squares step that respects the joint limits.
-
-        Each level (A, e, damping, gain) is solved in the null space of the levels before
-        it. Joints at a limit whose step would push them further out are frozen (their
-        columns removed) and the step is solved again, so clipping never undoes progress.
-        ``frozen`` (updated in place) carries the frozen joints over from the last step.
-        """
-        nv = self.hand.nv
-        levels = [lv for lv in levels if len(lv[0])]
-        last = len(levels) - 1
-        at_lower = qv <= self.lower_v + 1e-12
-        at_upper = qv >= self.upper_v - 1e-12
-        frozen &= at_lower | at_upper
-        dq = np.zeros(nv)
-        eye = np.eye(nv)
-        for _ in range(4):
-            N = None if not frozen.any() else np.diag((~frozen).astype(float))
-            dq = np.zeros(nv)
-            for k, (A, e, damping, gain) in enumerate(levels):
-                B = A if N is None else A @ N
-                BBt = B @ B.T
-                m = len(B)
-                r = e if k == 0 else e - A @ dq
-                tiny = 1e-12 * np.trace(BBt)
-                X = np.linalg.solve(BBt + max(damping, tiny) * np.eye(m), B)  # (B B^T + d I)^-1 B
-                inc = X.T @ r if N is None else N @ (X.T @ r)
-                inc *= gain
-                # a long step is shortened at the expense of the lower levels only
-                room = MAX_STEP - np.abs(dq).max()
-                size = np.abs(inc).max()
-                if size > room:
-                    inc *= max(room, 0.0) / size if k > 0 else MAX_STEP / size
-                dq = dq + inc
-                if k < last:
-                    Y = X if damping <= tiny else np.linalg.solve(BBt + tiny * np.eye(m), B)
-                    P = B.T @ Y  # projector on the row space of B
-                    N = eye - P if N is None else N - P
-            blocked = ((at_lower & (dq < 0)) | (at_upper & (dq > 0))) & ~frozen
-            if not blocked.any():
-                break
-            frozen |= blocked
-        return dq
 
     # ---- the pieces of one solve ----
     def fit_wrist(
@@ -537,12 +496,28 @@ class GraspIK:
                 polish = bool((pad_cos > self.pad_cos_good).all()) or abs(last - secondary) < STALL
             last = secondary
             A2 = np.vstack(rows2) if rows2 else empty
-            levels = [(A1, e1, DAMPING, 1.0), (A2, np.array(errs2), CLEARANCE_DAMPING, 1.0)]
-            if not polish:
-                levels.append((A3, e3, SECONDARY_DAMPING, SECONDARY_GAIN))
+            e2 = np.array(errs2, dtype=float)
+            if polish:
+                A3, e3 = empty, np.zeros(0)
             if it % 8 == 0:
                 frozen[:] = False  # let joints leave their limits again
-            dq = self._step(levels, qv, frozen)
+            dq = prioritized_step(
+                np.ascontiguousarray(A1),
+                e1,
+                np.ascontiguousarray(A2),
+                e2,
+                np.ascontiguousarray(A3),
+                e3,
+                DAMPING,
+                CLEARANCE_DAMPING,
+                SECONDARY_DAMPING,
+                SECONDARY_GAIN,
+                qv,
+                self.lower_v,
+                self.upper_v,
+                frozen,
+                MAX_STEP,
+            )
             q = hand.clip(pin.integrate(model, q, dq))
         return q, it
 
