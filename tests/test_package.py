@@ -93,3 +93,18 @@ def test_wheel_carries_objects_and_robots(tmp_path):
     assert Path(first).is_relative_to(site)
     doc = json.loads(rest)
     assert Path(doc["object"]["source"]).is_relative_to(site)
+
+
+def test_readme_python_example_runs(tmp_path, monkeypatch):
+    """The README's Python API example runs as written (with a batch of directions)."""
+    import re
+
+    import numpy as np
+
+    text = (ROOT / "README.md").read_text()
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    namespace = {"directions": np.eye(3)}
+    exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102 - our own README
+    assert (tmp_path / "box.html").stat().st_size > 100_000
+    assert namespace["held"].model == "friction" and namespace["sol"].hand.ok

@@ -12,6 +12,7 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "ContactError": "exceptions",
     "ContactSet": "contacts",
+    "FrictionModel": "friction",
     "Grasp": "grasp",
     "HandposeError": "exceptions",
     "HandposeWarning": "exceptions",
@@ -26,11 +27,15 @@ _EXPORTS = {
     "build_grasp": "grasp",
     "contact_frame": "contacts",
     "evaluate_posture": "posture",
+    "export_html": "viewer",
+    "friction_result": "friction",
     "load_object": "objects",
     "load_scene": "scene",
     "optimal_posture": "posture",
+    "plot_posture_map": "plot",
     "project_contacts": "contacts",
     "shipped_objects": "objects",
+    "solve_hand": "ik",
     "solve": "pipeline",
     "tol": "tolerances",
 }

@@ -144,8 +144,7 @@ def summary(sol: Solution) -> str:
     """Return a short readable summary of a solution."""
     obj, contacts, post = sol.object, sol.contacts, sol.posture
     lines = []
-    title = f" - {sol.scene.title}" if sol.scene.title else ""
-    lines.append(f"handpose{title}")
+    lines.append(f"handpose - {sol.scene.title or obj.name}")
     lines.append(
         f"object    {obj.name}: {obj.mass:.4g} kg ({obj.mass_source}"
         + (f" {obj.density:.4g} kg/m^3" if obj.mass_source != "mass" else "")
