@@ -200,8 +200,13 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
     sol = solve(_scene_from_args(args))
     sys.stdout.write(summary(sol))
+    sys.stdout.flush()
     serve(sol)
-    return EXIT_OK
+    # meshcat's zmq context and its exit hooks can hang the interpreter's teardown once the
+    # server is gone; everything is written and stopped, so leave at once
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(EXIT_OK)
 
 
 def _cmd_objects(args: argparse.Namespace) -> int:

@@ -30,6 +30,7 @@ import numpy as np
 from ._lsq import prioritized_step
 from .contacts import ContactSet
 from .hand import GRASP_FINGERS, HandModel
+from .posture import object_pose as placement_of_object
 
 POSITION_TOL = 1e-4  # [m] largest fingertip error of a valid grasp (0.1 mm)
 CONVERGED = 1e-7  # [m] the IK's own stopping threshold
@@ -53,13 +54,6 @@ STALL = 1e-4  # change of the pad / rest error per iteration below which it has 
 
 def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def _transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = t
-    return T
 
 
 def rigid_fit(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -664,12 +658,6 @@ def thumb_first_orders(normals: np.ndarray, points: np.ndarray) -> list[tuple[in
     return orders
 
 
-def object_pose_of(rotation: np.ndarray, com: np.ndarray) -> np.ndarray:
-    """Return world <- mesh: the posture's rotation, with the COM at the world origin."""
-    R = np.asarray(rotation, dtype=float)
-    return _transform(R, -R @ np.asarray(com, dtype=float))
-
-
 def solve_hand(
     hand: HandModel,
     hull: Any,
@@ -695,7 +683,7 @@ def solve_hand(
     """
     ik = solver or GraspIK(hand)
     r = hand.spec.tip_radius
-    object_pose = object_pose_of(rotation, com)
+    object_pose = placement_of_object(rotation, com)
     R, t = object_pose[:3, :3], object_pose[:3, 3]
     n_world = np.asarray(contacts.normals) @ R.T
     p_world = np.asarray(contacts.positions) @ R.T + t

@@ -60,6 +60,15 @@ def rotation_to_world(u: np.ndarray) -> np.ndarray:
     return rotation_between(u / np.linalg.norm(u), UP)
 
 
+def object_pose(rotation: np.ndarray, com: np.ndarray) -> np.ndarray:
+    """Return the (4, 4) world <- mesh placement: the posture's rotation, COM at the origin."""
+    R = np.asarray(rotation, dtype=float)
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = -R @ np.asarray(com, dtype=float)
+    return T
+
+
 def check_gravity(g: Any) -> float:
     """Return g as a float, refusing non-positive or non-finite values."""
     return positive_number("gravity", g, "m/s^2")

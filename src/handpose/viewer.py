@@ -233,11 +233,11 @@ def build_scene(vis: Any, sol: Solution) -> SceneInfo:
     """
     from meshcat.geometry import Cylinder, Mesh, Sphere
 
-    from .ik import object_pose_of
+    from .posture import object_pose
 
     obj, contacts, post = sol.object, sol.contacts, sol.posture
     size = obj.size
-    To = sol.hand.object_pose if sol.hand is not None else object_pose_of(post.rotation, obj.com)
+    To = sol.hand.object_pose if sol.hand is not None else object_pose(post.rotation, obj.com)
     To = np.asarray(To)
     R, t = To[:3, :3], To[:3, 3]
     paths = []
@@ -356,13 +356,19 @@ def export_html(sol: Solution, path: str) -> SceneInfo:
     return info
 
 
-def serve(sol: Solution, *, quiet: bool = False) -> None:
-    """Show the solution in a live meshcat viewer on 127.0.0.1 until Ctrl-C."""
+def serve(sol: Solution) -> None:
+    """Show the solution in a live meshcat viewer on 127.0.0.1 until Ctrl-C (or SIGTERM).
+
+    The signals only set a flag; the viewer's server is then stopped here, explicitly.
+    """
     import contextlib
     import io
+    import signal
 
     from meshcat.visualizer import Visualizer
 
+    stop = []
+    previous = {s: signal.signal(s, lambda *_: stop.append(True)) for s in (signal.SIGINT, signal.SIGTERM)}
     with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its own banner
         vis = Visualizer()
     try:
@@ -371,19 +377,17 @@ def serve(sol: Solution, *, quiet: bool = False) -> None:
             f"handpose view: {vis.url()}  (1 N = {info.force_scale * 1000:.3g} mm; Ctrl-C to stop)",
             flush=True,
         )
-        while True:
-            time.sleep(0.5)
-    except KeyboardInterrupt:
-        pass
+        while not stop:
+            time.sleep(0.2)
     finally:
-        # close the request socket without lingering (a pending message would make pyzmq
-        # wait at exit), then stop meshcat's server
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        # close the request socket without lingering, then stop meshcat's server
         with contextlib.suppress(Exception):
             vis.window.zmq_socket.close(linger=0)
         proc = getattr(vis.window, "server_proc", None)
         if proc is not None:
-            proc.terminate()
+            proc.kill()
             with contextlib.suppress(Exception):
                 proc.wait(timeout=5)
-    if not quiet:
-        print("handpose view: stopped", flush=True)
+    print("handpose view: stopped", flush=True)
