@@ -292,7 +292,7 @@ class GraspIK:
         self.r = spec.tip_radius
         self.frames = [hand.tip_frames[f] for f in GRASP_FINGERS]
         self.frame_names = [spec.fingers[f].frame for f in GRASP_FINGERS]
-        # which velocity indices belong to which finger, for the posture regularization
+        # the idle fingers' rest posture, as rows of the lowest level
         self.rest = np.zeros(hand.nv)
         self.rest_mask = np.zeros(hand.nv, dtype=bool)
         for f in spec.idle.values():
@@ -307,27 +307,16 @@ class GraspIK:
         self.lower_v[self.v_of_q_v] = hand.lower[self.v_of_q_q]
         self.upper_v[self.v_of_q_v] = hand.upper[self.v_of_q_q]
         self.pregrasps = [
-            (name, hand.set_joints(hand.neutral(), {**self._idle_joints(), **joints}))
+            (name, hand.clip(hand.set_joints(hand.neutral(), {**self._idle_joints(), **joints})))
             for name, joints in spec.pregrasps
         ]
-        self.pregrasps = [(name, hand.clip(q)) for name, q in self.pregrasps]
         self.pad_cos_good = math.cos(0.6 * spec.pad_cone)
-        # the body (links that must not touch the object): the convex hull of each visual
-        # mesh as an fcl.Convex, and its bounding sphere in its joint frame
-        self.body = [g for g in hand.geometry if not g.fingertip]
-        self.body_fcl = []
-        self.body_centre = []
-        self.body_radius = []
-        for g in self.body:
-            shape = fcl_convex(g.hull_vertices, g.hull_faces)
-            self.body_fcl.append(fcl.CollisionObject(shape, fcl.Transform()))
-            local = g.hull_vertices @ g.placement[:3, :3].T + g.placement[:3, 3]
-            centre = 0.5 * (local.min(axis=0) + local.max(axis=0))
-            self.body_centre.append(centre)
-            self.body_radius.append(float(np.linalg.norm(local - centre, axis=1).max()))
-        self.body_reach = [float(np.linalg.norm(c)) + r for c, r in zip(self.body_centre, self.body_radius)]
-        self.distance_request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
-        # exact geometry for the final check: one fcl mesh per visual mesh
+        # every visual mesh twice: its convex hull as an fcl.Convex (fast signed distances,
+        # for the IK and as a bound in the check) and the mesh itself as a BVH (exact check)
+        self.hull_fcl = [
+            fcl.CollisionObject(fcl_convex(g.hull_vertices, g.hull_faces), fcl.Transform())
+            for g in hand.geometry
+        ]
         self.fcl_links = []
         for g in hand.geometry:
             m = fcl.BVHModel()
@@ -335,17 +324,20 @@ class GraspIK:
             m.addSubModel(g.vertices, g.faces)
             m.endModel()
             self.fcl_links.append((g, m))
-        self.hull_fcl = [
-            fcl.CollisionObject(fcl_convex(g.hull_vertices, g.hull_faces), fcl.Transform())
-            for g, _ in self.fcl_links
-        ]
-        self.geo_centre = [0.5 * (g.vertices.min(axis=0) + g.vertices.max(axis=0)) for g, _ in self.fcl_links]
+        self.geo_centre = [0.5 * (g.vertices.min(axis=0) + g.vertices.max(axis=0)) for g in hand.geometry]
         self.geo_radius = np.array(
-            [
-                np.linalg.norm(g.vertices - c, axis=1).max()
-                for (g, _), c in zip(self.fcl_links, self.geo_centre)
-            ]
+            [np.linalg.norm(g.vertices - c, axis=1).max() for g, c in zip(hand.geometry, self.geo_centre)]
         )
+        # the body (links that must not touch the object) and a bound of each link's reach
+        # from its joint's origin, to skip links far from the object cheaply
+        body = [k for k, g in enumerate(hand.geometry) if not g.fingertip]
+        self.body = [hand.geometry[k] for k in body]
+        self.body_fcl = [self.hull_fcl[k] for k in body]
+        self.body_reach = []
+        for g in self.body:
+            local = g.hull_vertices @ g.placement[:3, :3].T + g.placement[:3, 3]
+            self.body_reach.append(float(np.linalg.norm(local, axis=1).max()))
+        self.distance_request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
 
     def _idle_joints(self) -> dict[str, float]:
         out = {}
