@@ -33,3 +33,11 @@ def positive_number(name: str, value: Any, unit: str = "") -> float:
         unit_text = f" [{unit}]" if unit else ""
         raise InputError(f"{name} must be positive and finite{unit_text}, got {value!r}")
     return v
+
+
+def mu_text(mu: Any) -> str:
+    """Friction coefficients as text: ``0.5`` when all equal, else ``[0.5, 0.8, 0.5]``."""
+    values = np.atleast_1d(np.asarray(mu, dtype=float))
+    if np.all(values == values[0]):
+        return f"{values[0]:g}"
+    return "[" + ", ".join(f"{m:g}" for m in values) + "]"

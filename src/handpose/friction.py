@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from . import _socp
-from ._util import readonly
+from ._util import mu_text, readonly
 from .exceptions import InputError
 from .grasp import Grasp, internal_force_basis
 from .posture import (
@@ -562,14 +562,10 @@ def _infeasible_reason(model: FrictionModel, margin: float) -> str:
             "and those cannot balance both the weight and its torque here"
         )
     return (
-        f"no gravity direction can be held with mu = {_mu_text(model.mu)}: at every posture some "
+        f"no gravity direction can be held with mu = {mu_text(model.mu)}: at every posture some "
         f"contact would have to pull or slip (best friction-cone margin {margin:.3g} x Mg, it must "
         "be positive); more friction or other contacts are needed"
     )
-
-
-def _mu_text(mu: np.ndarray) -> str:
-    return f"{mu[0]:g}" if np.all(mu == mu[0]) else "[" + ", ".join(f"{m:g}" for m in mu) + "]"
 
 
 def friction_result(

@@ -29,8 +29,9 @@ import numpy as np
 
 from ._lsq import prioritized_step
 from .contacts import ContactSet
+from .grasp import skew
 from .hand import GRASP_FINGERS, HandModel
-from .posture import object_pose as placement_of_object
+from .posture import object_pose
 
 POSITION_TOL = 1e-4  # [m] largest fingertip error of a valid grasp (0.1 mm)
 CONVERGED = 1e-7  # [m] the IK's own stopping threshold
@@ -50,10 +51,6 @@ SECONDARY_GAIN = 0.3  # fraction of the level-3 (pads, rest posture) step taken 
 SECONDARY_DAMPING = 1e-2  # of the pad / rest-posture level
 CLEARANCE_DAMPING = 1e-5  # of the clearance level
 STALL = 1e-4  # change of the pad / rest error per iteration below which it has stalled
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def rigid_fit(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -466,7 +463,7 @@ class GraspIK:
             A1 = np.vstack([Jk[:3] for Jk in J])
             e1 = err_pos.ravel()
             pads = np.einsum("kij,j->ki", R, pad_axis)
-            A3 = np.vstack([*(-_skew(pads[k]) @ J[k][3:] for k in range(3)), self.rest_rows])
+            A3 = np.vstack([*(-skew(pads[k]) @ J[k][3:] for k in range(3)), self.rest_rows])
             qv = self._joint_values(q)
             e3 = np.concatenate([(inward - pads).ravel(), (self.rest - qv)[self.rest_mask]])
             rows2, errs2, worst = self._clearance_rows(world, P, J, recent, it)
@@ -675,13 +672,13 @@ def solve_hand(
     """
     ik = solver or GraspIK(hand)
     r = hand.spec.tip_radius
-    object_pose = placement_of_object(rotation, com)
-    R, t = object_pose[:3, :3], object_pose[:3, 3]
+    world_mesh = object_pose(rotation, com)
+    R, t = world_mesh[:3, :3], world_mesh[:3, 3]
     n_world = np.asarray(contacts.normals) @ R.T
     p_world = np.asarray(contacts.positions) @ R.T + t
     if len(contacts) != 3:
-        return _failure(ik, object_pose, f"the hand holds with 3 fingertips; got {len(contacts)} contacts")
-    world = _World(hull, object_pose)
+        return _failure(ik, world_mesh, f"the hand holds with 3 fingertips; got {len(contacts)} contacts")
+    world = _World(hull, world_mesh)
     centres = p_world + r * n_world  # where the tip frames must be
 
     best: _Attempt | None = None
@@ -712,7 +709,7 @@ def solve_hand(
         if best is not None and best.check.valid:
             break
     if best is None:
-        return _failure(ik, object_pose, skipped[0])
+        return _failure(ik, world_mesh, skipped[0])
     import pinocchio as pin
 
     reason = None
@@ -724,7 +721,7 @@ def solve_hand(
         reason=reason,
         tip_radius=r,
         base_pose=pin.XYZQUATToSE3(best.q[:7]).homogeneous,
-        object_pose=object_pose,
+        object_pose=world_mesh,
         joints=hand.joints_of(best.q),
         fingertips=tuple(
             Fingertip(

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ._io import write_atomic
+from ._util import mu_text
 from .exceptions import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -142,7 +143,7 @@ def plot_posture_map(sol: Solution, path: str) -> PostureMap:
     ax.legend(loc="lower right", fontsize=8, framealpha=0.85)
     post = sol.posture
     model = (
-        f"Coulomb friction mu = {_mu(post)}"
+        f"Coulomb friction mu = {mu_text(post.friction.mu)}"
         if post.friction is not None
         else "push or pull (Ito et al. 2009)"
     )
@@ -155,8 +156,3 @@ def plot_posture_map(sol: Solution, path: str) -> PostureMap:
     plt.close(fig)
     write_atomic(path, buf.getvalue())
     return pm
-
-
-def _mu(post) -> str:  # noqa: ANN001 - a PostureResult
-    mu = np.asarray(post.friction.mu)
-    return f"{mu[0]:g}" if np.all(mu == mu[0]) else ", ".join(f"{m:g}" for m in mu)

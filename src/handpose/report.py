@@ -8,6 +8,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ._util import mu_text
+
 if TYPE_CHECKING:  # pragma: no cover
     from .pipeline import Solution
 
@@ -175,12 +177,12 @@ def summary(sol: Solution) -> str:
         if post.feasible:
             angle = math.degrees(fr.angle_to_frictionless)
             lines.append(
-                f"friction  mu {_mu_text(fr.mu)}: V / paper's (Mg)^2/n = "
+                f"friction  mu {mu_text(fr.mu)}: V / paper's (Mg)^2/n = "
                 f"{post.cost / fr.frictionless_cost:.4f}; {angle:.2f} deg from the paper's posture; "
                 f"feasible on {fr.feasible_fraction * 100:.3g} % of directions"
             )
         else:
-            lines.append(f"friction  mu {_mu_text(fr.mu)}: no feasible posture")
+            lines.append(f"friction  mu {mu_text(fr.mu)}: no feasible posture")
     if post.note:
         lines.append(f"note      {post.note}")
     if post.feasible:
@@ -197,10 +199,3 @@ def summary(sol: Solution) -> str:
     if not sol.realized:
         lines.append(f"NOT REALIZED: {sol.reason}")
     return "\n".join(lines) + "\n"
-
-
-def _mu_text(mu: Any) -> str:
-    mu = np.atleast_1d(np.asarray(mu, dtype=float))
-    if np.all(mu == mu[0]):
-        return f"{mu[0]:g}"
-    return "[" + ", ".join(f"{m:g}" for m in mu) + "]"
