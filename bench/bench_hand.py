@@ -33,10 +33,6 @@ def run(n_per_kind: int = 40, seed: int = 0, verbose: bool = False) -> dict:
     ik = GraspIK(hand)
     records = []
     grasps = grasp_set(n_per_kind, seed)
-    # warm up: the first solve in a process loads the compiled step kernel (~0.3 s)
-    warm = object_from_mesh(grasps[0].mesh, name="warm", mass=0.2)
-    wc = project_contacts(warm, grasps[0].points)
-    solve_hand(hand, warm.hull, wc, optimal_posture(build_grasp(warm, wc)).rotation, warm.com, solver=ik)
     for g in grasps:
         obj = object_from_mesh(g.mesh, name=g.kind, mass=0.2)
         contacts = project_contacts(obj, g.points)
@@ -44,7 +40,7 @@ def run(n_per_kind: int = 40, seed: int = 0, verbose: bool = False) -> dict:
         posture = optimal_posture(build_grasp(obj, contacts))
         t_post = time.perf_counter() - t
         t = time.perf_counter()
-        res = solve_hand(hand, obj.hull, contacts, posture.rotation, obj.com, solver=ik)
+        res = solve_hand(hand, obj, contacts, posture.object_pose, solver=ik)
         dt = time.perf_counter() - t
         records.append(
             {

@@ -11,9 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import settings
 
 from handpose.contacts import ContactSet, contact_frame
 from handpose.objects import RigidObject
+
+# CI and `make test` run a fixed hypothesis profile (the same examples every run); the
+# suite also passes with random ones: pytest --hypothesis-profile=dev --hypothesis-seed=N
+settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
+settings.register_profile("dev", deadline=None, print_blob=True)
+settings.load_profile(os.environ.get("HANDPOSE_HYPOTHESIS_PROFILE", "ci"))
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = ["bottle", "box", "cylinder", "egg", "sphere"]
@@ -37,6 +44,7 @@ def point_object(mass: float = 1.0, com=(0.0, 0.0, 0.0), inertia=None) -> RigidO
         mass=mass,
         density=mass,
         mass_source="mass",
+        mass_from="mesh",
         volume=1.0,
         com=com,
         inertia=inertia,

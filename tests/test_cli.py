@@ -20,16 +20,22 @@ def solve_json(*args: str, cwd: Path | None = None) -> dict:
     return json.loads(r.stdout)
 
 
-def test_json_has_the_schema_1_fields():
+def test_json_has_the_schema_2_fields():
     """Every field the schema promises is there, with the right shapes and units."""
     doc = solve_json("--object", "box")
-    assert doc["schema_version"] == 1
+    assert doc["schema_version"] == 2
     assert doc["units"] == {"length": "m", "mass": "kg", "force": "N", "angle": "rad"}
     assert doc["gravity"] == 9.81
     o = doc["object"]
-    for key in ("source", "scale", "mass", "com", "inertia", "convex", "watertight"):
+    for key in ("source", "scale", "mass", "mass_from", "com", "inertia", "convex", "watertight"):
         assert key in o
     assert len(o["com"]) == 3 and np.shape(o["inertia"]) == (3, 3)
+    # the hull's arrays rebuild the object without its mesh file: same volume and COM
+    import trimesh
+
+    hull = trimesh.Trimesh(o["hull"]["vertices"], o["hull"]["faces"], process=False)
+    assert hull.is_watertight and hull.volume == pytest.approx(o["volume"], rel=1e-12)
+    np.testing.assert_allclose(hull.center_mass, o["com"], atol=1e-12)
     assert len(doc["contacts"]) == 3
     for c in doc["contacts"]:
         assert set(c) >= {"requested", "position", "normal", "projection_distance"}
@@ -131,7 +137,7 @@ def test_json_file_is_written_atomically(tmp_path):
     out.write_text("old")
     r = run_cli("solve", "--object", "box", "--json", str(out), "--quiet")
     assert r.returncode == 0 and r.stdout == ""
-    assert json.loads(out.read_text())["schema_version"] == 1
+    assert json.loads(out.read_text())["schema_version"] == 2
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
 
 
@@ -179,6 +185,11 @@ def _bad_inputs(tmp: Path) -> dict[str, list[str]]:
     (tmp / "garbage.stl").write_bytes(b"\x00\x01garbage" * 10)
     (tmp / "bad.toml").write_text("object = [\n")
     (tmp / "typo.toml").write_text('object = "box"\ncontcts = "1,2,3"\n')
+    (tmp / "binary.toml").write_bytes(b"\xff\xfe\x00\x01binary")
+    (tmp / "bool.toml").write_text('object = "box"\nmu = true\n')
+    (tmp / "random.stl").write_bytes(bytes(range(256)) * 2)
+    (tmp / "bad.gltf").write_text('{"asset":{"version":"2.0"},"meshes":[{"primitives":[{"attributes":{"POSITION":0}}]}]}')
+    (tmp / "short.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n")
     box = ["--object", "box"]
     return {
         "missing mesh": ["--object", str(tmp / "nope.stl")],
@@ -214,6 +225,20 @@ def _bad_inputs(tmp: Path) -> dict[str, list[str]]:
         "scene typo": [str(tmp / "typo.toml")],
         "missing scene": [str(tmp / "nope.toml")],
         "unknown flag": [*box, "--colour", "red"],
+        "binary scene": [str(tmp / "binary.toml")],
+        "mesh as scene": [str(ROOT / "objects" / "box.stl")],
+        "boolean in scene": [str(tmp / "bool.toml")],
+        "corrupt stl": ["--object", str(tmp / "random.stl"), f"--contacts={BOX_CONTACTS}"],
+        "corrupt gltf": ["--object", str(tmp / "bad.gltf"), f"--contacts={BOX_CONTACTS}"],
+        "truncated off": ["--object", str(tmp / "short.off"), f"--contacts={BOX_CONTACTS}"],
+        "huge mu": [*box, "--mu", "1e5"],
+        "huge mass": [*box, "--mass", "1e300"],
+        "tiny mass with mu": [*box, "--mass", "1e-300", "--mu", "0.5"],
+        "huge gravity": [*box, "--gravity", "1e300"],
+        "tiny scale": [*box, "--scale", "1e-6"],
+        "two outputs on stdout": [*box, "--json", "-", "--html", "-"],
+        "negative margin": [*box, "--mu", "0.5", "--margin", "0.5"],
+        "negative min normal": [*box, "--mu", "0.5", "--min-normal", "-1"],
     }
 
 
@@ -241,6 +266,19 @@ def test_error_messages_name_the_problem(tmp_path):
         "phi out of range": "phi must be in [0, 180] degrees",
         "scene typo": "unknown key 'contcts'",
         "unwritable output": "does not exist",
+        "binary scene": "not UTF-8",
+        "mesh as scene": "is a mesh, not a scene file",
+        "boolean in scene": "mu must be a number, got True",
+        "corrupt stl": "not a valid STL file",
+        "corrupt gltf": "not a valid glTF file",
+        "huge mu": "mu must be in [0, 10]",
+        "huge mass": "mass must be in [1e-06, 1e+06] kg",
+        "tiny mass with mu": "mass must be in [1e-06, 1e+06] kg",
+        "huge gravity": "gravity must be in [0.001, 1000] m/s^2",
+        "tiny scale": "from 0.1 mm to 1000 m across",
+        "two outputs on stdout": "only one output can go to stdout",
+        "negative margin": "margin must be in [1, 100]",
+        "negative min normal": "min_normal must be in [0,",
     }
     for label, text in expect.items():
         r = run_cli("solve", *cases[label])
@@ -270,3 +308,60 @@ def test_help_and_version():
     assert run_cli("solve", "--help").returncode == 0
     r = run_cli("--version")
     assert r.returncode == 0 and r.stdout.startswith("handpose ")
+
+
+def test_no_command_is_a_one_line_error():
+    """`handpose` alone: exit 2 and one 'error:' line naming the commands."""
+    r = run_cli()
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.startswith("error: no command given") and r.stderr.count("\n") == 1
+
+
+def test_outputs_onto_a_device_and_to_stdout(tmp_path):
+    """--json /dev/null writes into the device (it stays a device); --html - prints the page."""
+    r = run_cli("solve", "--object", "box", "--json", "/dev/null", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert Path("/dev/null").is_char_device()
+    r = run_cli("solve", "--object", "box", "--html", "-", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("<!DOCTYPE html>") and "MeshCat.Viewer" in r.stdout
+    assert list(tmp_path.iterdir()) == []  # no file named '-'
+
+
+def test_a_users_hand_file_reaches_the_page(tmp_path):
+    """A hand given as the user's own TOML file works with --html (the view does not look it up by name)."""
+    text = (ROOT / "robots" / "allegro_right.toml").read_text().replace('"allegro_right"', '"my_hand"')
+    hand = tmp_path / "my_hand.toml"
+    hand.write_text(text)
+    page = tmp_path / "p.html"
+    r = run_cli("solve", "--object", "box", "--hand", str(hand), "--html", str(page), "--json", "-")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["hand"]["name"] == "my_hand"
+    assert page.stat().st_size > 100_000
+
+
+def test_the_json_is_written_before_a_later_output_fails(tmp_path, monkeypatch, capsys):
+    """When the page fails to write, the JSON written before it is kept."""
+    from handpose import cli, viewer
+    from handpose.exceptions import OutputError
+
+    def broken(sol, path):
+        raise OutputError(f"cannot write '{path}': No space left on device")
+
+    monkeypatch.setattr(viewer, "export_html", broken)
+    out = tmp_path / "r.json"
+    code = cli.main(["solve", "--object", "box", "--json", str(out), "--html", str(tmp_path / "p.html")])
+    assert code == 2 and "No space left" in capsys.readouterr().err
+    assert json.loads(out.read_text())["schema_version"] == 2
+
+
+def test_an_infeasible_optimum_has_null_angles(tmp_path):
+    """No posture holds (mu = 0 on three side faces): angles, rotation, cost are null, exit 3."""
+    pts = "-0.03,0,0.02;0.03,0.01,0.035;0,0.04,-0.01"
+    out = tmp_path / "r.json"
+    r = run_cli("solve", "--object", "box", "--mu", "0", f"--contacts={pts}", "--json", str(out))
+    assert r.returncode == 3
+    p = json.loads(out.read_text())["posture"]
+    assert p["feasible"] is False and p["reason"]
+    for key in ("gravity_direction", "phi", "theta", "rotation", "cost"):
+        assert p[key] is None, key

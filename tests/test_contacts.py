@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from handpose.contacts import (
     project_contacts,
 )
 from handpose.exceptions import ContactError, InputError
-from handpose.objects import load_object
+from handpose.objects import load_object, object_from_mesh
 from handpose.tolerances import tol
 
 from .conftest import SHIPPED
@@ -108,7 +109,7 @@ def _project_one(obj, p):
     """Project one point with the fcl-based projector, return (q, d)."""
     from handpose.contacts import _Projector
 
-    proj = _Projector(obj.hull)
+    proj = _Projector(obj)
     q, facet, w = proj.nearest(np.asarray(p, dtype=float))
     return q, float(np.linalg.norm(q - p))
 
@@ -128,6 +129,52 @@ def test_closest_points_on_triangles_regions():
         q, w = closest_points_on_triangles(np.array(p), tri)
         np.testing.assert_allclose(q[0], expected, atol=1e-15)
         assert w[0].sum() == pytest.approx(1.0)
+
+
+def test_closest_points_on_degenerate_triangles_are_finite_and_exact():
+    """Zero-area triangles (coincident corners, collinear corners) give the exact nearest point."""
+    tri = np.array(
+        [
+            [[0.0, 0, 0], [0.0, 0, 0], [1, 0, 0]],  # two corners coincide: a segment
+            [[0.0, 0, 0], [0.5, 0, 0], [1, 0, 0]],  # collinear corners: a segment
+            [[0.3, 0.2, 0], [0.3, 0.2, 0], [0.3, 0.2, 0]],  # a point
+        ]
+    )
+    p = np.array([0.4, 0.3, 0.2])
+    q, w = closest_points_on_triangles(p, tri)
+    assert np.isfinite(q).all() and np.isfinite(w).all()
+    np.testing.assert_allclose(q[0], [0.4, 0.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(q[1], [0.4, 0.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(q[2], [0.3, 0.2, 0.0], atol=1e-15)
+    np.testing.assert_allclose(np.einsum("ij,ijk->ik", w, tri), q, atol=1e-15)
+
+
+def test_a_hull_with_degenerate_facets_projects_exactly():
+    """A cylinder whose trimesh hull has zero-area facets and near-duplicate corners.
+
+    At a 100 m scale, trimesh's hull of the cylinder's corners, edge midpoints and copies
+    of its corners 1e-10 m away has 128 zero-area facets (once a NaN, then an SVD
+    traceback). handpose cleans them; projections are finite and agree with a search over
+    every facet of the clean hull.
+    """
+    rng = np.random.default_rng(3)
+    m = trimesh.creation.cylinder(radius=30.0, height=100.0, sections=64)
+    v = np.asarray(m.vertices)
+    mid = 0.5 * (v[m.edges_unique[:, 0]] + v[m.edges_unique[:, 1]])
+    raw = trimesh.convex.convex_hull(np.vstack([v, v + 1e-10 * rng.normal(size=v.shape), mid]))
+    assert (raw.area_faces < 1e-12).sum() > 10  # the defect is there
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # its winding is trimesh's business; not checked here
+        obj = object_from_mesh(raw, scale=0.001, mass=0.2)
+    assert (obj.hull.area_faces > tol.degenerate_facet * obj.size**2).all()
+    for p in rng.normal(size=(40, 3)) * [0.03, 0.03, 0.05]:
+        contacts_q, d = _project_one(obj, p)
+        q_ref, d_ref = brute_force_closest(p, obj.hull)
+        assert np.isfinite(contacts_q).all()
+        assert d == pytest.approx(d_ref, abs=1e-12)
+    pts = [[-0.031, 0.0, 0.01], [0.03, 0.01, 0.02], [0.03, -0.01, 0.0]]
+    c = project_contacts(obj, pts)
+    assert np.isfinite(c.normals).all() and np.isfinite(c.frames).all()
 
 
 @pytest.mark.parametrize("name", SHIPPED)

@@ -39,13 +39,17 @@ class Reference:
         for i in range(n):
             fi = self.f[3 * i : 3 * i + 3]
             fn = -normals[i] @ fi
-            cons += [fn >= 0, cp.SOC(mu[i] * fn, fi + fn * normals[i])]
+            ft = fi + fn * normals[i]
+            cons += [fn >= 0, ft == 0] if mu[i] == 0 else [fn >= 0, cp.SOC(mu[i] * fn, ft)]
         self.problem = cp.Problem(cp.Minimize(cp.sum_squares(self.f)), cons)
 
     def solve(self, u):
-        """(feasible, optimal value) at push direction u."""
+        """(feasible, optimal value) at push direction u; (None, None) if Clarabel gives up."""
         self.w.value = np.asarray(self.grasp.wrench(u, G))
-        self.problem.solve(solver=cp.CLARABEL)
+        try:
+            self.problem.solve(solver=cp.CLARABEL)
+        except cp.error.SolverError:  # near-degenerate random problems, not handpose's
+            return None, None
         ok = self.problem.status == "optimal"
         return ok, (self.problem.value if ok else math.inf)
 
@@ -70,7 +74,8 @@ def test_fixed_posture_matches_clarabel_on_random_grasps():
         model = FrictionModel(grasp, mu, G)
         ref = Reference(grasp, mu)
         U = fibonacci_sphere(12) @ np.linalg.qr(rng.normal(size=(3, 3)))[0]
-        feasible, cost, _ = model.solve_many(U)
+        batch = model.solve_many(U)
+        feasible, cost = batch.feasible, batch.cost
         for k, u in enumerate(U):
             ok, value = ref.solve(u)
             assert ok == feasible[k]
@@ -98,7 +103,7 @@ def test_forces_balance_gravity_and_respect_the_cones(name):
     assert (fr.normal_forces >= -1e-9 * Mg).all()
     assert (fr.friction_usage <= 1 + 1e-7).all()
     model = FrictionModel(grasp, 0.5, G)
-    assert model.cone_violation(res.forces) < 1e-9
+    assert model.violation(res.forces) < 1e-9
     assert res.cost == pytest.approx(float((np.asarray(res.forces) ** 2).sum()), rel=1e-12)
     assert res.cost >= fr.frictionless_cost * (1 - 1e-12)
 
@@ -111,7 +116,7 @@ def test_no_direction_of_a_dense_sweep_does_better(name, mu):
     model = FrictionModel(grasp, mu, G)
     best = optimize_posture(model)
     assert best.feasible
-    _, cost, _ = model.solve_many(fibonacci_sphere(20000))
+    cost = model.solve_many(fibonacci_sphere(20000)).cost
     assert best.cost <= cost.min() * (1 + 1e-3)
     # and the reported cost is the independent reference's at that direction
     ok, value = Reference(grasp, model.mu).solve(best.u)
@@ -125,7 +130,8 @@ def test_random_grasps_global_optimum():
         grasp = random_grasp(rng)
         model = FrictionModel(grasp, rng.uniform(0.3, 1.0), G)
         best = optimize_posture(model)
-        feasible, cost, _ = model.solve_many(fibonacci_sphere(10000))
+        batch = model.solve_many(fibonacci_sphere(10000))
+        feasible, cost = batch.feasible, batch.cost
         assert best.feasible == feasible.any()
         if best.feasible:
             assert best.cost <= cost.min() * (1 + 1e-3)
@@ -219,7 +225,7 @@ def test_squeezing_makes_every_posture_feasible():
     assert model.squeeze_margin() > 0
     best = optimize_posture(model)
     assert best.feasible_fraction == 1.0
-    feasible, _, _ = model.solve_many(fibonacci_sphere(2000))
+    feasible = model.solve_many(fibonacci_sphere(2000)).feasible
     assert feasible.all()
 
 
@@ -230,7 +236,8 @@ def test_a_small_feasible_cap_is_found():
     model = FrictionModel(grasp, 0.05, G)
     best = optimize_posture(model)
     assert best.feasible and best.feasible_fraction < 0.01
-    feasible, cost, _ = model.solve_many(fibonacci_sphere(50000))
+    batch = model.solve_many(fibonacci_sphere(50000))
+    feasible, cost = batch.feasible, batch.cost
     assert 0 < feasible.mean() < 0.01
     assert best.cost <= cost.min() * (1 + 1e-3)
 
@@ -275,3 +282,80 @@ def test_cli_bad_mu_exit_2(mu):
     """Malformed --mu values are bad input: exit 2, one error line."""
     r = run_cli("solve", "--object", "box", f"--mu={mu}")
     assert r.returncode == 2 and r.stderr.startswith("error: ") and r.stderr.count("\n") == 1
+
+
+def test_frictionless_contacts_carry_no_tangential_force():
+    """Contacts with mu = 0: zero tangential force, and the cost is exactly sum |f_i|^2.
+
+    (A pseudo-inverse with its default cutoff once inverted a 2.4e-15 singular value here,
+    letting frictionless contacts carry tangential force: 5.0018 vs 4.3827 N^2.)
+    """
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(30):
+        n = int(rng.integers(3, 6))
+        grasp = random_grasp(rng, n)
+        mu = rng.uniform(0.3, 1.0, n)
+        mu[rng.choice(n, size=int(rng.integers(1, n)), replace=False)] = 0.0
+        model = FrictionModel(grasp, mu, G)
+        ref = Reference(grasp, mu)
+        for u in fibonacci_sphere(40):
+            sol = model.solve(u)
+            ok, value = ref.solve(u)
+            if ok is None:
+                continue
+            assert sol.feasible == ok
+            if not ok:
+                continue
+            f = np.asarray(sol.forces)
+            normals = np.asarray(grasp.contacts.normals)
+            fn = -np.einsum("ij,ij->i", f, normals)
+            ft = np.linalg.norm(f + fn[:, None] * normals, axis=1)
+            Mg = grasp.weight(G)
+            assert (ft[mu == 0] <= 1e-9 * Mg).all()
+            assert sol.cost == pytest.approx(float((f**2).sum()), rel=1e-12)
+            assert sol.cost == pytest.approx(value, rel=1e-6)
+            checked += 1
+    assert checked > 20
+
+
+def _resting_box(mu):
+    """A box on three contacts under its bottom face: without friction it rests on them upright."""
+    obj = load_object("box")  # 0.06 x 0.08 x 0.10, centred
+    pts = [[-0.02, -0.02, -0.05], [0.02, -0.015, -0.05], [0.0, 0.025, -0.05]]
+    grasp = build_grasp(obj, project_contacts(obj, pts))
+    return grasp, FrictionModel(grasp, mu, G)
+
+
+@pytest.mark.parametrize("mu", [1e-2, 1e-4, 1e-6, 1e-9, 1e-12])
+def test_little_friction_converges_to_the_frictionless_answer(mu):
+    """As mu -> 0 the optimum meets the mu = 0 one: same verdict, cost within ~mu, constraints exact."""
+    grasp, zero = _resting_box(0.0)
+    base = optimize_posture(zero)
+    assert base.feasible and zero.Qu.shape[1] == 1  # mu = 0: upright only
+    _, model = _resting_box(mu)
+    best = optimize_posture(model)
+    assert best.feasible
+    assert best.cost <= base.cost * (1 + 1e-6)  # more friction never costs more
+    assert best.cost >= base.cost * (1 - 50 * mu - 1e-6)
+    Mg = grasp.weight(G)
+    assert model.violation(best.forces) <= 1e-9
+    assert (model.normal_forces(best.forces) >= -1e-9 * Mg).all()
+    assert (model.friction_usage(best.forces) <= 1 + 1e-6).all()
+
+
+@pytest.mark.parametrize("n", [4, 5])
+def test_little_friction_with_many_contacts_never_fails(n):
+    """Four or five contacts with mu 1e-4 .. 1e-9: a verdict (no crash), forces within the cones."""
+    rng = np.random.default_rng(n)
+    for _ in range(6):
+        grasp = random_grasp(rng, n)
+        for mu in (1e-4, 1e-6, 1e-9):
+            model = FrictionModel(grasp, mu, G)
+            best = optimize_posture(model)
+            if best.feasible:
+                Mg = grasp.weight(G)
+                assert model.violation(best.forces) <= 1e-8
+                assert (model.normal_forces(best.forces) >= -1e-8 * Mg).all()
+            else:
+                assert best.reason

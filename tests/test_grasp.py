@@ -19,7 +19,9 @@ from handpose.grasp import (
     internal_forces_paper,
     skew,
 )
-from handpose.posture import direction_from_angles
+from handpose.contacts import project_contacts
+from handpose.objects import load_object
+from handpose.posture import direction_from_angles, optimal_posture
 
 from .conftest import EQUILATERAL, ISOSCELES, contact_set, point_object
 
@@ -302,3 +304,48 @@ def test_grasp_arrays_are_read_only():
     for a in (grasp.L, grasp.G, grasp.reference, grasp.support):
         with pytest.raises(ValueError):
             a[0] = 1.0
+
+
+def _torque_about_com(points, com, forces, rotvec):
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_rotvec(rotvec).as_matrix()
+    r = (np.asarray(points) - com) @ R.T
+    return np.cross(r, forces).sum(axis=0)
+
+
+def test_rotational_stiffness_matches_a_finite_difference_rotation():
+    """K = (sum f.r) I - sym(sum f r^T) equals -d(torque)/d(rotation) with the forces held fixed."""
+    from handpose.friction import friction_result
+    from handpose.grasp import rotational_stiffness_matrix
+
+    for name, mu in (("box", None), ("box", 0.5), ("egg", 0.8), ("bottle", 0.5)):
+        obj = load_object(name)
+        grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+        res = friction_result(grasp, mu) if mu else optimal_posture(grasp)
+        P, com, F = np.asarray(grasp.contacts.positions), np.asarray(obj.com), np.asarray(res.forces)
+        K = rotational_stiffness_matrix(P, com, F)
+        h = 1e-6
+        numeric = np.column_stack(
+            [
+                -(_torque_about_com(P, com, F, h * e) - _torque_about_com(P, com, F, -h * e)) / (2 * h)
+                for e in np.eye(3)
+            ]
+        )
+        scale = np.abs(F).sum() * obj.size
+        np.testing.assert_allclose(K, numeric, atol=1e-7 * scale)
+
+
+def test_rotational_stiffness_of_the_papers_optimum():
+    """For the paper's optimum K = Mg h (I - u u^T): stable about horizontal axes, free about the vertical."""
+    from handpose.grasp import rotational_stiffness_matrix
+
+    obj = load_object("box")
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    res = optimal_posture(grasp)
+    u = res.push_direction
+    h = float((grasp.contacts.centroid - obj.com) @ u)
+    Mg = obj.mass * 9.81
+    K = rotational_stiffness_matrix(grasp.contacts.positions, obj.com, res.forces)
+    np.testing.assert_allclose(K, Mg * h * (np.eye(3) - np.outer(u, u)), atol=1e-12 * Mg * obj.size)
+    assert res.rotational_stiffness == 0.0  # the free turn about the vertical

@@ -68,4 +68,4 @@ def test_visual_geometry_marks_fingertips():
     hand = load_hand("allegro_right")
     tips = [g.link for g in hand.geometry if g.fingertip]
     assert sorted(tips) == ["link_11.0_tip", "link_15.0_tip", "link_3.0_tip", "link_7.0_tip"]
-    assert all(len(g.hull_faces) > 0 for g in hand.geometry)
+    assert all(len(g.hull.faces) > 0 and g.radius > 0 and g.reach > 0 for g in hand.geometry)

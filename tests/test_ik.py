@@ -195,7 +195,7 @@ def test_random_grasps_success_floor():
             obj = object_from_mesh(g.mesh, name=g.kind, mass=0.2)
         contacts = project_contacts(obj, g.points)
         post = optimal_posture(build_grasp(obj, contacts))
-        res = solve_hand(hand, obj.hull, contacts, post.rotation, obj.com, solver=ik)
+        res = solve_hand(hand, obj, contacts, post.object_pose, solver=ik)
         if res.ok:
             ok += 1
             assert max(f.error for f in res.fingertips) < 1e-4 and res.min_clearance >= 0

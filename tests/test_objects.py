@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -10,9 +11,10 @@ import pytest
 import trimesh
 
 from handpose.exceptions import HandposeWarning, InputError, MeshError, UnknownName
-from handpose.objects import DEFAULT_DENSITY, load_object, shipped_objects
+from handpose.inputs import DEFAULT_DENSITY
+from handpose.objects import load_object, shipped_objects
 
-from .conftest import SHIPPED
+from .conftest import ROOT, SHIPPED
 
 
 def test_shipped_objects_are_listed():
@@ -22,14 +24,16 @@ def test_shipped_objects_are_listed():
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_mass_properties_agree_with_trimesh(name):
-    """COM and inertia about the COM equal trimesh's own values for the hull."""
+    """Volume, COM and inertia about the COM equal trimesh's own values for the closed mesh."""
     obj = load_object(name)
-    ref = trimesh.load(obj.source, force="mesh").convex_hull
+    ref = trimesh.load(obj.source, force="mesh")
+    ref.apply_scale(obj.scale)
     ref.density = obj.mass / ref.volume
+    assert obj.mass_from == "mesh" and obj.convex and obj.watertight
     assert obj.volume == pytest.approx(ref.volume, rel=1e-12)
-    np.testing.assert_allclose(obj.com, ref.center_mass, atol=1e-15)
-    np.testing.assert_allclose(obj.inertia, ref.moment_inertia, rtol=1e-10, atol=1e-16)
-    assert obj.convex and obj.watertight
+    np.testing.assert_allclose(obj.com, ref.center_mass, atol=1e-10 * obj.size)
+    scale = np.abs(ref.moment_inertia).max()
+    np.testing.assert_allclose(obj.inertia, ref.moment_inertia, rtol=1e-10, atol=1e-10 * scale)
     np.testing.assert_allclose(obj.spatial_inertia.inertia, obj.inertia, atol=1e-18)
     assert obj.spatial_inertia.mass == obj.mass
 
@@ -90,34 +94,79 @@ def test_scale_turns_millimetres_into_metres(tmp_meshes):
 
 
 def test_unscaled_millimetre_file_warns_about_the_scale(tmp_meshes):
-    """A 100 'm' box is usable but suspicious: a warning names the scale."""
+    """A 100 'm' box is usable but suspicious: a warning names the scale.
+
+    Without a mass, water's density would make it 4.8e8 kg, outside the accepted masses: an
+    error that names the density, the volume and the scale.
+    """
     with pytest.warns(HandposeWarning, match="scale"):
+        load_object(tmp_meshes["mm"], mass=1.0)
+    with pytest.warns(HandposeWarning, match="scale"), pytest.raises(InputError, match="check the scale"):
         load_object(tmp_meshes["mm"])
+
+
+def test_scale_does_not_change_the_shape_until_the_size_limit(tmp_meshes):
+    """A 10 cm box at scale 1e-3 is a 0.1 mm box, not 'flat'; below the size range it is refused."""
+    box = ROOT / "objects" / "box.stl"
+    with pytest.warns(HandposeWarning, match="scale"):
+        small = load_object(box, scale=1e-3, mass=1e-6)
+    ref = load_object(box, mass=1e-6)
+    assert small.size == pytest.approx(1e-3 * ref.size, rel=1e-12)
+    np.testing.assert_allclose(small.inertia, 1e-6 * ref.inertia, rtol=1e-9)
+    with pytest.raises(InputError, match="from 0.1 mm to 1000 m across"):
+        load_object(box, scale=1e-6, mass=1.0)
 
 
 def test_noisy_scan_is_accepted_with_a_warning(tmp_meshes):
     """A scanned-looking noisy sphere is not convex: its hull is used, with a warning."""
-    with pytest.warns(HandposeWarning, match="not convex: its convex hull is used"):
+    with pytest.warns(HandposeWarning, match="not convex"):
         obj = load_object(tmp_meshes["noisy"], mass=0.2)
-    assert not obj.convex and obj.watertight
+    assert not obj.convex and obj.watertight and obj.mass_from == "mesh"
     assert len(obj.mesh.faces) > 10000
     assert obj.hull.is_convex and obj.hull.volume >= obj.mesh.volume
+    assert obj.volume == pytest.approx(obj.mesh.volume, rel=1e-12)
 
 
 def test_open_mesh_is_accepted_with_a_warning(tmp_meshes):
     """A box without its top face is not watertight: the hull closes it, with a warning."""
     with pytest.warns(HandposeWarning, match="not watertight"):
         obj = load_object(tmp_meshes["open"], mass=0.3)
-    assert not obj.watertight
+    assert not obj.watertight and obj.mass_from == "hull"
     assert obj.volume == pytest.approx(0.06 * 0.08 * 0.10, rel=1e-6)  # binary STL: float32
 
 
-def test_non_convex_ring_uses_its_hull(tmp_meshes):
-    """A thick ring's hull is the full cylinder: COM on the axis, volume pi r^2 h (approx.)."""
-    with pytest.warns(HandposeWarning, match="not convex"):
-        obj = load_object(tmp_meshes["ring"], mass=0.1)
+def test_non_convex_ring_has_its_own_mass_properties(tmp_meshes):
+    """A closed thick ring keeps its own volume and inertia (its hull is 1.48x its volume).
+
+    Density-based mass is then right (with the hull's volume it was 48 % too high), and the
+    warning states the ratio.
+    """
+    with pytest.warns(HandposeWarning, match=r"not convex \(its convex hull is 1.4\d x its volume"):
+        obj = load_object(tmp_meshes["ring"], density=1000.0)
+    r1, r2, h = 0.02, 0.035, 0.05
     np.testing.assert_allclose(obj.com, 0.0, atol=1e-12)
-    assert obj.volume == pytest.approx(math.pi * 0.035**2 * 0.05, rel=0.02)
+    assert obj.mass_from == "mesh"
+    assert obj.volume == pytest.approx(math.pi * (r2**2 - r1**2) * h, rel=0.02)
+    assert obj.mass == pytest.approx(1000.0 * obj.volume, rel=1e-12)
+    # a thick-walled tube about its axis: m (r1^2 + r2^2) / 2
+    assert obj.inertia[2, 2] == pytest.approx(obj.mass * (r1**2 + r2**2) / 2, rel=0.02)
+
+
+def test_inverted_and_boxy_convex_meshes_are_convex(tmp_path):
+    """A box wound inside out, and a box whose faces are split in many triangles: convex, no warning."""
+    import trimesh
+
+    box = trimesh.creation.box(extents=(0.06, 0.08, 0.10))
+    inverted = trimesh.Trimesh(box.vertices, box.faces[:, ::-1], process=False)
+    inverted.export(tmp_path / "inverted.stl")
+    boxy = box.subdivide().subdivide()
+    boxy.export(tmp_path / "boxy.obj")
+    for name in ("inverted.stl", "boxy.obj"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            obj = load_object(tmp_path / name, mass=0.3)
+        assert obj.convex and obj.mass_from == "mesh"
+        assert obj.volume == pytest.approx(0.06 * 0.08 * 0.10, rel=1e-6)
 
 
 def write(path: Path, text: str) -> Path:

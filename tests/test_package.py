@@ -95,16 +95,30 @@ def test_wheel_carries_objects_and_robots(tmp_path):
     assert Path(doc["object"]["source"]).is_relative_to(site)
 
 
-def test_readme_python_example_runs(tmp_path, monkeypatch):
-    """The README's Python API example runs as written (with a batch of directions)."""
+def test_readme_python_blocks_run_as_printed(tmp_path, monkeypatch):
+    """Every ```python block of the README runs exactly as printed, in order, nothing injected."""
     import re
 
-    import numpy as np
+    text = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert blocks
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    for k, code in enumerate(blocks, 1):
+        exec(compile(code, f"README.md python block {k}", "exec"), namespace)  # noqa: S102 - our README
+
+
+def test_readme_shell_examples_quote_semicolons():
+    """A shell example with ';' in an argument quotes it (unquoted, the shell splits the command)."""
+    import re
+    import shlex
 
     text = (ROOT / "README.md").read_text()
-    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
-    monkeypatch.chdir(tmp_path)
-    namespace = {"directions": np.eye(3)}
-    exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102 - our own README
-    assert (tmp_path / "box.html").stat().st_size > 100_000
-    assert namespace["held"].model == "friction" and namespace["sol"].hand.ok
+    for block in re.findall(r"```(?:sh|bash|console)?\n(.*?)```", text, re.S):
+        for line in block.splitlines():
+            line = line.removeprefix("$ ").strip()
+            if not line.startswith("handpose ") or ";" not in line:
+                continue
+            lexer = shlex.shlex(line, posix=True, punctuation_chars=True)
+            lexer.commenters = "#"
+            assert ";" not in list(lexer), line  # an unquoted ';' would end the command

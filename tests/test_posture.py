@@ -147,13 +147,22 @@ def test_rotation_rule_for_the_free_turn_about_the_vertical():
     assert abs(axis[2]) < 1e-12 and abs(axis @ u) < 1e-12
 
 
-@given(st.floats(0, math.pi), st.floats(-math.pi + 1e-9, math.pi))
+@given(st.floats(0, math.pi), st.floats(-math.pi, math.pi))
 def test_angles_round_trip(phi, theta):
-    """angles_of inverts direction_from_angles (theta is 0 at the poles)."""
+    """angles_of inverts direction_from_angles, however near the poles (theta 0 only on them)."""
     u = direction_from_angles(phi, theta)
     p2, t2 = angles_of(u)
-    np.testing.assert_allclose(direction_from_angles(p2, t2), u, atol=1e-14)
+    np.testing.assert_allclose(direction_from_angles(p2, t2), u, atol=1e-15)
     assert 0 <= p2 <= math.pi and -math.pi < t2 <= math.pi
+
+
+@pytest.mark.parametrize("phi", [1e-300, 1e-15, 1e-12, 1e-9, math.pi - 1e-12])
+def test_angles_near_the_poles_keep_their_azimuth(phi):
+    """Just off a pole the azimuth is still defined and kept (it was once snapped to 0)."""
+    for theta in (-3.0, -1.0, 0.5, 2.5):
+        p2, t2 = angles_of(direction_from_angles(phi, theta))
+        assert p2 == pytest.approx(phi, rel=1e-12, abs=1e-15)
+        assert t2 == pytest.approx(theta, abs=1e-9)
 
 
 def test_centroid_at_com_keeps_the_object_as_loaded():

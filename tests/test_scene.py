@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 
 from handpose.exceptions import InputError
-from handpose.scene import Scene, load_scene, parse_mu, parse_posture
+from handpose.inputs import parse_mu, parse_posture
+from handpose.scene import Scene, load_scene
+
+from .conftest import ROOT
 
 
 def test_scene_keys_are_read(tmp_path):
@@ -50,7 +53,11 @@ def test_override_mass_clears_density_and_vice_versa():
         ('object = "box"\nmass = "heavy"\n', "must be a number"),
         ("object = 3\n", "must be a name or a path"),
         ('object = "box"\nposture = [1, 2, 3]\n', "PHI,THETA"),
-        ('object = "box"\nmu = -0.5\n', ">= 0"),
+        ('object = "box"\nmu = -0.5\n', r"mu must be in \[0, 10\]"),
+        ('object = "box"\nmu = true\n', "must be a number"),
+        ('object = "box"\nposture = [true, 0]\n', "must be a number"),
+        ('object = "box"\ncontacts = [[true, 0, 0], [0, 1, 0], [0, 0, 1]]\n', "must be numbers"),
+        ('object = "box"\nmass = true\n', "must be a number"),
         ('object = "box"\nhand = 1\n', "must be a string"),
         ('object = "box"\nwhatever = 1\n', "unknown key 'whatever'"),
         ('object = "box"\ncontacts = [[1, 2], [3, 4]]\n', "points"),
@@ -74,3 +81,13 @@ def test_parse_helpers():
     assert parse_mu("0.5,0.6,0.7") == (0.5, 0.6, 0.7)
     with pytest.raises(InputError):
         parse_mu("inf")
+
+
+def test_a_scene_that_is_not_text_or_is_a_mesh_says_so(tmp_path):
+    """A binary file as the scene, or a mesh passed where the scene goes: one clear InputError."""
+    binary = tmp_path / "s.toml"
+    binary.write_bytes(b"\xff\xfe\x00\x01 binary")
+    with pytest.raises(InputError, match="not UTF-8"):
+        load_scene(binary)
+    with pytest.raises(InputError, match="is a mesh, not a scene file: pass it as --object"):
+        load_scene(ROOT / "objects" / "box.stl")

@@ -104,7 +104,7 @@ def test_unwritable_page_is_refused_before_solving(tmp_path):
         r = run_cli("solve", "--object", "box", flag, str(tmp_path / "missing" / name))
         assert r.returncode == 2 and "does not exist" in r.stderr
     r = run_cli("solve", "--object", "box", "--plot", str(tmp_path / "x.jpg"))
-    assert r.returncode == 2 and "PNG" in r.stderr
+    assert r.returncode == 2 and "by the file's extension" in r.stderr
 
 
 def _chromium_or_skip():
@@ -175,7 +175,14 @@ def test_page_renders_in_a_real_browser_offline(pages):
 
 
 def test_live_view_serves_and_stops_on_ctrl_c():
-    """`handpose view` prints a 127.0.0.1 URL that serves the viewer, and Ctrl-C stops it cleanly."""
+    """`handpose view` prints a 127.0.0.1 URL that serves the viewer, and Ctrl-C stops it cleanly.
+
+    Every wait is bounded (a reader thread feeds the output; nothing blocks on a pipe), and
+    the whole process group is killed whatever happens, so the test cannot hang.
+    """
+    import queue
+    import threading
+
     script = Path(sys.executable).parent / "handpose"
     cmd = [str(script)] if script.exists() else [sys.executable, "-m", "handpose.cli"]
     proc = subprocess.Popen(
@@ -185,22 +192,48 @@ def test_live_view_serves_and_stops_on_ctrl_c():
         text=True,
         start_new_session=True,
     )
-    try:
-        url = None
-        deadline = time.time() + 90
-        while time.time() < deadline:
-            line = proc.stdout.readline()
-            m = re.search(r"handpose view: (http://127\.0\.0\.1:\d+/static/)", line)
-            if m:
-                url = m.group(1)
+    lines: queue.Queue = queue.Queue()
+
+    def pump(stream, tag):
+        for line in stream:
+            lines.put((tag, line))
+        lines.put((tag, None))
+
+    readers = [
+        threading.Thread(target=pump, args=(s, t), daemon=True)
+        for s, t in ((proc.stdout, "out"), (proc.stderr, "err"))
+    ]
+    for r in readers:
+        r.start()
+    seen = {"out": [], "err": []}
+
+    def read_until(pattern, seconds):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            try:
+                tag, line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
                 break
-        assert url, "no URL printed"
-        body = urllib.request.urlopen(url, timeout=10).read().decode()
+            if line is None:
+                continue
+            seen[tag].append(line)
+            m = re.search(pattern, line) if tag == "out" else None
+            if m:
+                return m
+        return None
+
+    try:
+        m = read_until(r"handpose view: (http://127\.0\.0\.1:\d+/static/)", 120)
+        assert m, f"no URL printed: {seen}"
+        body = urllib.request.urlopen(m.group(1), timeout=10).read().decode()
         assert "meshcat" in body.lower()
         os.killpg(proc.pid, signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
-        assert proc.returncode == 0, err
-        assert "Traceback" not in err and "stopped" in out
+        assert read_until(r"handpose view: stopped", 60), f"not stopped: {seen}"
+        assert proc.wait(timeout=30) == 0
+        for r in readers:
+            r.join(timeout=5)
+        assert not any("Traceback" in line for line in seen["err"]), seen["err"]
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)

@@ -1,7 +1,8 @@
 """A small URDF forward kinematics, independent of Pinocchio, for checking hand results.
 
-Reads joints (fixed and revolute), their origins, axes and limits, and the visual meshes;
-computes every link's world placement from a root placement and joint angles.
+Reads joints (fixed and revolute), their origins, axes and limits, the links' masses and
+centres of mass, and the visual meshes; computes every link's world placement from a root
+placement and joint angles.
 """
 
 from __future__ import annotations
@@ -75,7 +76,12 @@ class URDF:
                 upper=float(limit.get("upper", "nan")) if limit is not None else math.nan,
             )
         self.visuals: dict[str, list[tuple[Path, np.ndarray]]] = {}
+        self.inertials: dict[str, tuple[float, np.ndarray]] = {}  # link: (mass, COM in its frame)
         for link in root.findall("link"):
+            inertial = link.find("inertial")
+            if inertial is not None and inertial.find("mass") is not None:
+                mass = float(inertial.find("mass").get("value"))
+                self.inertials[link.get("name")] = (mass, origin(inertial.find("origin"))[:3, 3])
             for v in link.findall("visual"):
                 mesh = v.find("geometry/mesh")
                 if mesh is None:

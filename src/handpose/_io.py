@@ -20,7 +20,9 @@ def write_atomic(path: str | os.PathLike[str], data: bytes | str) -> Path:
     """Write ``data`` to ``path`` through a temporary file and a rename.
 
     A reader sees either the old file or the whole new one, never a half-written file; if
-    anything fails the old file is left untouched.
+    anything fails the old file is left untouched. A destination that exists and is not a
+    regular file (``/dev/null``, a named pipe, a terminal) is written to in place: it
+    cannot be replaced, and must not be.
 
     Args:
         path: destination file; its folder must exist.
@@ -38,6 +40,13 @@ def write_atomic(path: str | os.PathLike[str], data: bytes | str) -> Path:
     folder = dest.parent if str(dest.parent) else Path(".")
     if dest.is_dir():
         raise OutputError(f"cannot write '{dest}': it is a directory")
+    if dest.exists() and not dest.is_file():
+        try:
+            with open(dest, "wb") as fh:
+                fh.write(data)
+        except OSError as err:
+            raise OutputError(f"cannot write '{dest}': {err.strerror}") from err
+        return dest
     if not folder.is_dir():
         raise OutputError(f"cannot write '{dest}': directory '{folder}' does not exist")
     try:
@@ -83,5 +92,7 @@ def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise InputError(f"'{p}' is a directory, not a TOML file") from err
     except OSError as err:
         raise InputError(f"cannot read '{p}': {err.strerror}") from err
+    except UnicodeDecodeError as err:
+        raise InputError(f"'{p}' is not a TOML file: it is not UTF-8 text") from err
     except tomllib.TOMLDecodeError as err:
         raise InputError(f"'{p}' is not valid TOML: {err}") from err

@@ -1,4 +1,4 @@
-"""Prioritized damped least squares with joint limits: one IK step, compiled with numba.
+"""Prioritized damped least squares with joint limits: one IK step, in numpy.
 
 Each level (A_k, e_k) is solved in the null space of the levels before it. Joints at a limit
 whose step would push them further out are frozen (their columns removed) and the step is
@@ -8,79 +8,83 @@ solved again, so clipping never undoes a level's progress. The step is shortened
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from ._socp import njit
+from .tolerances import tol
+
+FREEZE_ROUNDS = 4  # re-solves after freezing joints that a step pushes past a limit
+RELATIVE_FLOOR = 1e-12  # smallest damping, relative to the level's scale (keeps it invertible)
 
 
-@njit(cache=True, error_model="numpy")
-def _level(A, e, damping, gain, N, dq, max_step, first, last):
-    """Add one level's step to dq (in place) and return the updated null-space projector."""
-    nv = N.shape[0]
+@dataclass(frozen=True)
+class Level:
+    """One task of the prioritized step: rows A (r, nv), error e (r,), its damping and gain."""
+
+    A: np.ndarray
+    e: np.ndarray
+    damping: float
+    gain: float = 1.0
+
+
+def _solve_level(
+    level: Level, N: np.ndarray, dq: np.ndarray, max_step: float, first: bool, last: bool
+) -> np.ndarray:
+    """Add one level's step to dq (in place); return the null-space projector left for the next."""
+    A = level.A
     B = A @ N
     BBt = B @ B.T
-    m = BBt.shape[0]
-    tiny = 1e-12 * np.trace(BBt) + 1e-300
-    M = BBt + max(damping, tiny) * np.eye(m)
+    floor = RELATIVE_FLOOR * np.trace(BBt) + 1e-300
+    M = BBt + max(level.damping, floor) * np.eye(len(BBt))
     X = np.linalg.solve(M, B)  # (B B^T + d I)^-1 B
-    r = e - A @ dq
-    inc = gain * (N @ (X.T @ r))
-    room = max_step - np.abs(dq).max()
-    size = np.abs(inc).max()
+    inc = level.gain * (N @ (X.T @ (level.e - A @ dq)))
+    room = max_step - np.abs(dq).max(initial=0.0)
+    size = np.abs(inc).max(initial=0.0)
     if size > room:
         inc *= (max_step / size) if first else (max(room, 0.0) / size)
-    for i in range(nv):
-        dq[i] += inc[i]
+    dq += inc
     if last:
         return N
-    Y = X if damping <= tiny else np.linalg.solve(BBt + tiny * np.eye(m), B)
-    return N - B.T @ Y
+    if level.damping <= floor:
+        return N - B.T @ X
+    return N - B.T @ np.linalg.solve(BBt + floor * np.eye(len(BBt)), B)
 
 
-@njit(cache=True, error_model="numpy")
-def prioritized_step(A1, e1, A2, e2, A3, e3, d1, d2, d3, g3, qv, lower, upper, frozen, max_step):
-    """One step dq for the levels (A1, e1) > (A2, e2) > (A3, e3); ``frozen`` is updated.
+def prioritized_step(
+    levels: list[Level],
+    qv: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    frozen: np.ndarray,
+    max_step: float,
+) -> np.ndarray:
+    """One step dq for the levels, highest priority first; ``frozen`` is updated in place.
 
     Args:
-        A1: (r1, nv) Jacobian of level 1, the fingertip targets.
-        e1: (r1,) its error.
-        A2: (r2, nv) level 2, the clearance rows (may have no rows).
-        e2: (r2,) its error.
-        A3: (r3, nv) level 3, pads and rest posture (may have no rows).
-        e3: (r3,) its error.
-        d1: damping of level 1.
-        d2: damping of level 2.
-        d3: damping of level 3.
-        g3: gain of level 3 (levels 1 and 2 take full steps).
+        levels: the tasks, highest priority first; a level with no rows is skipped.
         qv: (nv,) joint values laid out like velocities (0 for the free-flyer).
         lower: (nv,) lower limits of qv (-inf for the free-flyer).
         upper: (nv,) upper limits.
         frozen: (nv,) bool, joints kept still (carried over between steps, updated).
         max_step: largest change of one coordinate.
+
+    Returns:
+        (nv,) the step.
     """
-    nv = qv.shape[0]
-    at_lower = qv <= lower + 1e-12
-    at_upper = qv >= upper - 1e-12
-    for i in range(nv):
-        frozen[i] = frozen[i] and (at_lower[i] or at_upper[i])
-    last2 = A3.shape[0] == 0
-    last1 = last2 and A2.shape[0] == 0
+    nv = len(qv)
+    at_lower = qv <= lower + tol.joint_limit
+    at_upper = qv >= upper - tol.joint_limit
+    frozen &= at_lower | at_upper
+    active = [lv for lv in levels if len(lv.e)]
     dq = np.zeros(nv)
-    for _ in range(4):
-        N = np.zeros((nv, nv))
-        for i in range(nv):
-            N[i, i] = 0.0 if frozen[i] else 1.0
+    for _ in range(FREEZE_ROUNDS):
+        N = np.diag((~frozen).astype(float))
         dq[:] = 0.0
-        N = _level(A1, e1, d1, 1.0, N, dq, max_step, True, last1)
-        if A2.shape[0]:
-            N = _level(A2, e2, d2, 1.0, N, dq, max_step, False, last2)
-        if A3.shape[0]:
-            _level(A3, e3, d3, g3, N, dq, max_step, False, True)
-        blocked = False
-        for i in range(nv):
-            if not frozen[i] and ((at_lower[i] and dq[i] < 0) or (at_upper[i] and dq[i] > 0)):
-                frozen[i] = True
-                blocked = True
-        if not blocked:
+        for k, level in enumerate(active):
+            N = _solve_level(level, N, dq, max_step, first=k == 0, last=k == len(active) - 1)
+        blocked = ~frozen & ((at_lower & (dq < 0)) | (at_upper & (dq > 0)))
+        if not blocked.any():
             break
+        frozen |= blocked
     return dq

@@ -1,13 +1,12 @@
-"""Small helpers shared by the modules: read-only arrays and number checks."""
+"""Small helpers shared by the modules: read-only arrays, the finiteness guard, mu as text."""
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
-from .exceptions import InputError
+from .exceptions import NumericalError
 
 
 def readonly(a: Any) -> np.ndarray:
@@ -17,22 +16,25 @@ def readonly(a: Any) -> np.ndarray:
     return arr
 
 
-def positive_number(name: str, value: Any, unit: str = "") -> float:
-    """Return ``value`` as a float, refusing non-numbers, non-finite values and values <= 0.
+def require_finite(where: str, **values: Any) -> None:
+    """Refuse to hand out a non-finite number: it is a bug, never an answer.
+
+    Args:
+        where: the result being built (for the message).
+        values: named numbers or arrays; None (an absent value) is allowed.
 
     Raises:
-        InputError: naming ``name`` (and its unit) and the value given.
+        NumericalError: some value holds NaN or infinity.
     """
-    if isinstance(value, bool):
-        raise InputError(f"{name} must be a number, got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as err:
-        raise InputError(f"{name} must be a number, got {value!r}") from err
-    if not math.isfinite(v) or v <= 0.0:
-        unit_text = f" [{unit}]" if unit else ""
-        raise InputError(f"{name} must be positive and finite{unit_text}, got {value!r}")
-    return v
+    for name, value in values.items():
+        if value is None:
+            continue
+        arr = np.asarray(value, dtype=float)
+        if not np.isfinite(arr).all():
+            raise NumericalError(
+                f"numerical failure: {where}.{name} is not finite; this is a bug in handpose, "
+                "please report it with the input that caused it"
+            )
 
 
 def mu_text(mu: Any) -> str:

@@ -1,7 +1,8 @@
 """Command-line interface: ``handpose solve``, ``view``, ``objects``, ``hands``.
 
 Exit codes: 0 success; 2 bad input (one ``error: ...`` line on stderr); 3 a valid request
-that cannot be realized (the JSON is still written). Anything else is a bug.
+that cannot be realized (the JSON is still written); 4 a numerical failure (a bug, with an
+``error:`` line too). Anything else is a bug.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 EXIT_OK, EXIT_INPUT, EXIT_UNREALIZED = 0, 2, 3
+PLOT_FORMATS = (".png", ".pdf", ".svg")
 
 # options whose values may start with '-' (negative coordinates)
 _SIGNED_VALUE_OPTIONS = ("--contacts", "--posture", "--mu")
@@ -75,6 +77,18 @@ def _add_inputs(p: argparse.ArgumentParser) -> None:
         "(default: the paper's frictionless model)",
     )
     p.add_argument(
+        "--margin",
+        type=float,
+        metavar="S",
+        help="friction safety factor S >= 1: every contact keeps |f_t| <= mu f_n / S (with --mu)",
+    )
+    p.add_argument(
+        "--min-normal",
+        type=float,
+        metavar="FN",
+        help="every contact pushes at least FN newtons: a squeeze (with --mu)",
+    )
+    p.add_argument(
         "--hand",
         metavar="NAME|none",
         help="hand to realize the grasp, e.g. allegro_right (default none; see 'handpose hands')",
@@ -100,8 +114,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_inputs(solve)
     solve.add_argument("--json", metavar="PATH|-", help="write the JSON result ('-' for stdout)")
-    solve.add_argument("--html", metavar="PATH", help="write the 3-D scene as a self-contained HTML page")
-    solve.add_argument("--plot", metavar="PATH.png", help="write the posture map (needs matplotlib)")
+    solve.add_argument(
+        "--html", metavar="PATH|-", help="write the 3-D scene as a self-contained HTML page ('-' for stdout)"
+    )
+    solve.add_argument(
+        "--plot",
+        metavar="PATH.png|.pdf|.svg",
+        help="write the posture map, format by the extension (needs matplotlib)",
+    )
     solve.add_argument("--quiet", action="store_true", help="print no summary")
 
     view = sub.add_parser(
@@ -116,8 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _scene_from_args(args: argparse.Namespace) -> Any:
-    from .objects import parse_points
-    from .scene import Scene, load_scene, parse_mu, parse_posture
+    from .inputs import parse_mu, parse_points, parse_posture
+    from .scene import Scene, load_scene
 
     scene = load_scene(args.scene) if args.scene else Scene()
     contacts = parse_points(args.contacts, "--contacts") if args.contacts is not None else None
@@ -133,13 +153,31 @@ def _scene_from_args(args: argparse.Namespace) -> Any:
         gravity=args.gravity,
         method=args.method,
         mu=mu,
+        margin=args.margin,
+        min_normal=args.min_normal,
         hand=args.hand,
         title=args.title,
     )
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Fail early, before solving, when an output cannot be written."""
+    from .exceptions import InputError
+
+    to_stdout = [flag for flag in ("json", "html", "plot") if getattr(args, flag, None) == "-"]
+    if len(to_stdout) > 1:
+        raise InputError(f"only one output can go to stdout ('-'), got --{' and --'.join(to_stdout)}")
+    if args.plot and args.plot != "-" and Path(args.plot).suffix.lower() not in PLOT_FORMATS:
+        raise InputError(
+            f"--plot writes {', '.join(PLOT_FORMATS)} by the file's extension, got '{args.plot}'"
+        )
+    if args.plot == "-":
+        raise InputError("--plot needs a file name: its extension gives the format")
+    for path, what in ((args.json, "the JSON"), (args.html, "the page"), (args.plot, "the plot")):
+        _check_output(path, what)
+
+
 def _check_output(path: str | None, what: str) -> None:
-    """Fail early, before solving, when an output file cannot be written."""
     from .exceptions import OutputError
 
     if path is None or path == "-":
@@ -148,6 +186,8 @@ def _check_output(path: str | None, what: str) -> None:
     folder = p.parent if str(p.parent) else Path(".")
     if p.is_dir():
         raise OutputError(f"cannot write {what} '{p}': it is a directory")
+    if p.exists() and not p.is_file():
+        return  # a device or a pipe: written in place
     if not folder.is_dir():
         raise OutputError(f"cannot write {what} '{p}': directory '{folder}' does not exist")
     if not os.access(folder, os.W_OK):
@@ -155,25 +195,31 @@ def _check_output(path: str | None, what: str) -> None:
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
-    from ._io import write_atomic
     from .pipeline import solve
+
+    _check_outputs(args)
+    sol = solve(_scene_from_args(args))
+    return _write_outputs(sol, args)
+
+
+def _write_outputs(sol: Any, args: argparse.Namespace) -> int:
+    """Write the JSON first (a later output failing must not lose it), then the page and plot."""
+    from ._io import write_atomic
     from .report import summary, to_json
 
-    _check_output(args.json, "the JSON")
-    _check_output(args.html, "the page")
-    _check_output(args.plot, "the plot")
-    if args.plot and not args.plot.lower().endswith(".png"):
-        from .exceptions import InputError
-
-        raise InputError(f"--plot writes a PNG image: give a path ending in .png, got '{args.plot}'")
-    scene = _scene_from_args(args)
-    sol = solve(scene)
     extra = []
+    if args.json and args.json != "-":
+        write_atomic(args.json, to_json(sol))
+        extra.append(f"json      {args.json}")
     if args.html:
-        from .viewer import export_html
+        from .viewer import export_html, scene_html
 
-        info = export_html(sol, args.html)
-        extra.append(f"page      {args.html} (force arrows: 1 N = {info.force_scale * 1000:.3g} mm)")
+        if args.html == "-":
+            page, info = scene_html(sol)
+            sys.stdout.write(page)
+        else:
+            info = export_html(sol, args.html)
+            extra.append(f"page      {args.html} (force arrows: 1 N = {info.force_scale * 1000:.3g} mm)")
     if args.plot:
         from .plot import plot_posture_map
 
@@ -181,12 +227,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         extra.append(f"plot      {args.plot}")
     if args.json == "-":
         sys.stdout.write(to_json(sol))
-    else:
-        if args.json:
-            write_atomic(args.json, to_json(sol))
-            extra.append(f"json      {args.json}")
-        if not args.quiet:
-            sys.stdout.write(summary(sol) + "".join(line + "\n" for line in extra))
+    elif not args.quiet and args.html != "-":
+        sys.stdout.write(summary(sol) + "".join(line + "\n" for line in extra))
     if not sol.realized:
         sys.stderr.write(f"error: not realized: {sol.reason}\n")
         return EXIT_UNREALIZED
@@ -248,7 +290,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(_join_signed_values(list(sys.argv[1:] if argv is None else argv)))
     if args.command is None:
-        parser.print_help()
+        sys.stderr.write(
+            "error: no command given; use one of solve, view, objects, hands (see 'handpose --help')\n"
+        )
         return EXIT_INPUT
     commands = {"solve": _cmd_solve, "view": _cmd_view, "objects": _cmd_objects, "hands": _cmd_hands}
     with warnings.catch_warnings():

@@ -8,14 +8,17 @@ paper's contact frame T_i (eq. 3).
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._util import readonly
-from .exceptions import ContactError
-from .objects import RigidObject, parse_points
+from ._util import readonly, require_finite
+from .collision import point_distance
+from .exceptions import ContactError, HandposeWarning, InputError
+from .inputs import check_contact_count, parse_points
+from .objects import RigidObject
 from .tolerances import tol
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -60,7 +63,10 @@ def contact_frame(normal: np.ndarray) -> np.ndarray:
 def closest_points_on_triangles(p: np.ndarray, tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return the closest point to ``p`` on each triangle, and its barycentric weights.
 
-    Exact (Ericson, Real-Time Collision Detection, sec. 5.1.5), vectorized over triangles.
+    Exact and robust to degenerate triangles (zero area, coincident corners): the nearest
+    of the point's projection inside the triangle (when it falls inside a triangle that has
+    an area; Ericson, Real-Time Collision Detection, sec. 5.1.5) and the nearest points of
+    its three edges, vectorized over triangles.
 
     Args:
         p: (3,) query point.
@@ -69,44 +75,35 @@ def closest_points_on_triangles(p: np.ndarray, tri: np.ndarray) -> tuple[np.ndar
     Returns:
         (m, 3) closest points and (m, 3) barycentric weights (summing to 1).
     """
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    ab, ac, ap = b - a, c - a, p - a
-    d1 = np.einsum("ij,ij->i", ab, ap)
-    d2 = np.einsum("ij,ij->i", ac, ap)
-    bp = p - b
-    d3 = np.einsum("ij,ij->i", ab, bp)
-    d4 = np.einsum("ij,ij->i", ac, bp)
-    cp = p - c
-    d5 = np.einsum("ij,ij->i", ab, cp)
-    d6 = np.einsum("ij,ij->i", ac, cp)
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
-
+    p = np.asarray(p, dtype=float)
     m = len(tri)
-    w = np.zeros((m, 3))
-    done = np.zeros(m, dtype=bool)
-
-    def take(mask: np.ndarray, weights: np.ndarray) -> None:
-        sel = mask & ~done
-        w[sel] = weights[sel]
-        done[sel] = True
-
-    with np.errstate(divide="ignore", invalid="ignore"):
-        one, zero = np.ones(m), np.zeros(m)
-        take((d1 <= 0) & (d2 <= 0), np.stack([one, zero, zero], 1))  # vertex a
-        take((d3 >= 0) & (d4 <= d3), np.stack([zero, one, zero], 1))  # vertex b
-        take((d6 >= 0) & (d5 <= d6), np.stack([zero, zero, one], 1))  # vertex c
-        t = d1 / (d1 - d3)
-        take((vc <= 0) & (d1 >= 0) & (d3 <= 0), np.stack([1 - t, t, zero], 1))  # edge ab
-        t = d2 / (d2 - d6)
-        take((vb <= 0) & (d2 >= 0) & (d6 <= 0), np.stack([1 - t, zero, t], 1))  # edge ac
-        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        take((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), np.stack([zero, 1 - t, t], 1))  # bc
-        denom = va + vb + vc
-        take(np.ones(m, dtype=bool), np.stack([va, vb, vc], 1) / denom[:, None])  # face
-    q = np.einsum("ij,ijk->ik", w, tri)
-    return q, w
+    corners = np.eye(3)
+    points = np.empty((m, 4, 3))
+    weights = np.zeros((m, 4, 3))
+    for k, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):  # the edges, as segments
+        a, b = tri[:, i], tri[:, j]
+        ab = b - a
+        length2 = np.einsum("ij,ij->i", ab, ab)
+        t = np.einsum("ij,ij->i", p - a, ab) / np.where(length2 > 0, length2, 1.0)
+        t = np.clip(np.where(length2 > 0, t, 0.0), 0.0, 1.0)
+        points[:, k] = a + t[:, None] * ab
+        weights[:, k] = (1 - t)[:, None] * corners[i] + t[:, None] * corners[j]
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    ab, ac = b - a, c - a
+    d1, d2 = np.einsum("ij,ij->i", ab, p - a), np.einsum("ij,ij->i", ac, p - a)
+    d3, d4 = np.einsum("ij,ij->i", ab, p - b), np.einsum("ij,ij->i", ac, p - b)
+    d5, d6 = np.einsum("ij,ij->i", ab, p - c), np.einsum("ij,ij->i", ac, p - c)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    denom = va + vb + vc
+    inside = (va >= 0) & (vb >= 0) & (vc >= 0) & (denom > 0)
+    w = np.stack([va, vb, vc], axis=1) / np.where(denom > 0, denom, 1.0)[:, None]
+    points[:, 3] = np.einsum("ij,ijk->ik", w, tri)
+    weights[:, 3] = w
+    d2s = np.einsum("ijk,ijk->ij", points - p, points - p)
+    d2s[:, 3] = np.where(inside, d2s[:, 3], np.inf)
+    best = np.argmin(d2s, axis=1)
+    rows = np.arange(m)
+    return points[rows, best], weights[rows, best]
 
 
 @dataclass(frozen=True)
@@ -129,6 +126,9 @@ class ContactSet:
     frames: np.ndarray
     facets: np.ndarray
 
+    def __post_init__(self) -> None:
+        require_finite("contacts", positions=self.positions, normals=self.normals, frames=self.frames)
+
     def __len__(self) -> int:
         return len(self.positions)
 
@@ -147,24 +147,15 @@ class ContactSet:
 class _Projector:
     """Nearest-point queries on a hull: fcl finds the facet, exact geometry refines it."""
 
-    def __init__(self, hull: Any):
-        import fcl
-
-        self._fcl = fcl
-        self.vertices = np.asarray(hull.vertices, dtype=float)
-        self.faces = np.asarray(hull.faces, dtype=np.int64)
-        self.face_normals = np.asarray(hull.face_normals, dtype=float)
-        self.triangles = self.vertices[self.faces]
-        model = fcl.BVHModel()
-        model.beginModel(len(self.vertices), len(self.faces))
-        model.addSubModel(self.vertices, self.faces)
-        model.endModel()
-        self._object = fcl.CollisionObject(model, fcl.Transform())
-        self._point = fcl.Sphere(0.0)
+    def __init__(self, obj: RigidObject):
+        geometry = obj.hull_geometry
+        self.faces = geometry.faces
+        self.face_normals = np.asarray(obj.hull.face_normals, dtype=float)
+        self.triangles = geometry.triangles
+        self._object = geometry.placed()
+        self._size = obj.size
         # facets around each vertex, for refining near edges and vertices
-        order = np.argsort(self.faces.ravel(), kind="stable")
-        self._vf_faces = order // 3
-        self._vf_start = np.searchsorted(self.faces.ravel()[order], np.arange(len(self.vertices) + 1))
+        self._vf_faces, self._vf_start = geometry.vertex_faces()
 
     def _around(self, facet: int) -> np.ndarray:
         ids = [self._vf_faces[self._vf_start[v] : self._vf_start[v + 1]] for v in self.faces[facet]]
@@ -172,11 +163,7 @@ class _Projector:
 
     def nearest(self, p: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
         """Return (closest point, facet index, barycentric weights) for one point."""
-        fcl = self._fcl
-        request = fcl.DistanceRequest(enable_nearest_points=True)
-        result = fcl.DistanceResult()
-        fcl.distance(self._object, fcl.CollisionObject(self._point, fcl.Transform(p)), request, result)
-        facet = int(result.b1)
+        _, facet = point_distance(self._object, p)
         if 0 <= facet < len(self.faces):
             candidates = self._around(facet)
         else:  # fcl found no facet (should not happen): search them all
@@ -185,14 +172,14 @@ class _Projector:
         k = int(np.argmin(np.einsum("ij,ij->i", q - p, q - p)))
         return q[k], int(candidates[k]), w[k]
 
-    def normal(self, p: np.ndarray, q: np.ndarray, facet: int, w: np.ndarray, size: float) -> np.ndarray:
+    def normal(self, p: np.ndarray, q: np.ndarray, facet: int, w: np.ndarray) -> np.ndarray:
         """Outward unit normal of the hull at surface point q (closest to p) on ``facet``."""
         n_face = self.face_normals[facet]
         if (w > tol.on_edge).all():
             return n_face.copy()  # inside a facet: its normal
         offset = p - q
         dist = float(np.linalg.norm(offset))
-        if dist > 1e-6 * size and offset @ n_face > 0:
+        if dist > tol.off_surface * self._size and offset @ n_face > 0:
             return offset / dist  # outside, off an edge or vertex: the normal-cone direction
         # on an edge or a vertex: mean of the normals of the facets that touch it
         on = self.faces[facet][w > tol.on_edge]
@@ -218,10 +205,11 @@ def project_contacts(obj: RigidObject, points: Any) -> ContactSet:
         InputError: malformed or non-finite coordinates.
     """
     requested = parse_points(points)
-    n = len(requested)
-    if n < 3:
-        raise ContactError(f"a grasp needs at least 3 contacts, got {n}")
-    projector = _Projector(obj.hull)
+    try:
+        check_contact_count(len(requested))
+    except InputError as err:
+        raise ContactError(str(err)) from err
+    projector = _Projector(obj)
     positions, normals, facets, distances = [], [], [], []
     limit = tol.contact_distance * obj.size
     for i, p in enumerate(requested):
@@ -235,11 +223,13 @@ def project_contacts(obj: RigidObject, points: Any) -> ContactSet:
                 (i,),
             )
         positions.append(q)
-        normals.append(projector.normal(p, q, facet, w, obj.size))
+        normals.append(projector.normal(p, q, facet, w))
         facets.append(facet)
         distances.append(d)
     positions_a = np.array(positions)
     check_contact_geometry(positions_a, obj.size)
+    if not obj.convex:
+        _warn_air(obj, positions_a)
     return ContactSet(
         requested=readonly(requested),
         positions=readonly(positions_a),
@@ -248,6 +238,22 @@ def project_contacts(obj: RigidObject, points: Any) -> ContactSet:
         frames=readonly([contact_frame(nv) for nv in normals]),
         facets=np.array(facets, dtype=np.int64),
     )
+
+
+def _warn_air(obj: RigidObject, positions: np.ndarray) -> None:
+    """Warn (once) when contacts on the hull of a non-convex mesh are away from its surface."""
+    mesh = obj.mesh_geometry.placed()
+    gaps = np.array([point_distance(mesh, p)[0] for p in positions])
+    far = np.flatnonzero(gaps > tol.air * obj.size)
+    if len(far):
+        which = ", ".join(str(i + 1) for i in far)
+        warnings.warn(
+            f"contact{'s' if len(far) > 1 else ''} {which} of '{obj.name}' lie{'' if len(far) > 1 else 's'} on "
+            f"its convex hull up to {gaps[far].max() * 1000:.3g} mm from the mesh's surface: a finger there "
+            "would touch air (over a concavity or a hole)",
+            HandposeWarning,
+            stacklevel=3,
+        )
 
 
 def check_contact_geometry(positions: np.ndarray, size: float) -> None:

@@ -1,7 +1,8 @@
 """Errors and warnings raised by handpose.
 
 Every error a user can cause derives from :class:`HandposeError`; the CLI prints it as
-``error: <message>`` and exits with code 2 (or 3 for :class:`Unrealizable` requests).
+``error: <message>`` and exits with code 2 (3 for :class:`Unrealizable` requests, 4 for a
+:class:`NumericalError`, which is a bug).
 """
 
 from __future__ import annotations
@@ -78,6 +79,15 @@ class InfeasiblePosture(Unrealizable):
 
 class UnreachableGrasp(Unrealizable):
     """The hand cannot put its fingertips on the contacts."""
+
+
+class NumericalError(HandposeError):
+    """A computation produced a non-finite number: a bug in handpose, never an answer.
+
+    The CLI exits with code 4 for these.
+    """
+
+    exit_code = 4
 
 
 class HandposeWarning(UserWarning):

@@ -1,36 +1,44 @@
 """Fingers that push and rely on friction: Coulomb contacts, forces and the best posture.
 
-Contact model: point contacts with Coulomb friction, unilateral. The force f_i a contact
-applies to the object has a normal part ``f_in = f_i . (-n_i) >= 0`` (pushes only) and a
-tangential part with ``|f_it| <= mu_i f_in``.
+Contact model: point contacts with Coulomb friction, unilateral, planned with margins. The
+force f_i a contact applies to the object has a normal part ``f_in = f_i . (-n_i)`` and a
+tangential part f_it; a plan keeps
+
+    |f_it| <= (mu_i / S) f_in     (S >= 1: the friction safety factor, ``margin``)
+    f_in >= FN                    (FN >= 0: the squeeze every finger keeps, ``min_normal``)
+
+so that the grasp still holds when the real friction is S times lower than mu, and no
+finger is planned at 0 N. S = 1 and FN = 0 give the plain Coulomb model.
 
 Force problem at a fixed posture (gravity direction -u): minimize ``sum |f_i|^2`` subject
-to force and torque balance against gravity and the cones. Balance leaves the forces
-``f = Mg (Phi u + N a)``: the paper's minimum-norm part ``Phi u = L^+ w(u) / Mg`` and the
-internal (squeezing) forces ``N a``, N an orthonormal basis of the grasp matrix's null
-space (three variables for three contacts). Because the two parts are orthogonal,
+to force and torque balance against gravity and the constraints above. Balance leaves the
+forces ``f = Mg (Phi u + N a)``: the paper's minimum-norm part ``Phi u = L^+ w(u) / Mg``
+and the internal (squeezing) forces ``N a``, N an orthonormal basis of the grasp matrix's
+null space (three variables for three contacts). Because the two parts are orthogonal,
 
-    V(u) = (Mg)^2 (|Phi u|^2 + min { |a|^2 : Phi u + N a in the cones })
+    V(u) = (Mg)^2 (|Phi u|^2 + min { |a|^2 : Phi u + N a within the constraints })
 
-a second-order-cone program in a alone, solved by the small dense interior-point solver of
-:mod:`handpose._socp` (exact to ~1e-9, with infeasibility certificates).
+a second-order-cone program in a alone (:mod:`handpose._socp`).
 
-Posture problem: minimize V over all gravity directions. The set of feasible push
-directions is a convex cone and V is convex and 2-homogeneous in u, but minimizing it on
-the unit sphere is not convex: several local minima, kinks where a contact's force vanishes
-(PAPER_NOTES; notes/friction.md). The search is global and deterministic:
+Posture problem: minimize V over all gravity directions. With FN = 0 the feasible push
+directions form a convex cone and V is convex and 2-homogeneous in u; the squeeze FN |u|
+(a second-order cone in (f_n, u)) keeps both properties and equals FN on the unit sphere.
+Minimizing V on the sphere is still not convex: several local minima, kinks where a
+contact's force vanishes (notes/friction.md). The search is global and deterministic:
 
 1. exact feasibility: a margin SOCP tells whether squeezing alone makes every direction
    feasible, else finds the most feasible direction, or proves that none is;
 2. a dense batch sweep (Fibonacci directions, plus a dense cap around the most feasible
-   direction when the feasible region is small);
+   direction when the feasible region is small, plus the directions that would hold if
+   the contacts with little friction had none, so that mu -> 0 meets the mu = 0 answer);
 3. refinement from the best local minima of the sweep by a majorize-minimize iteration:
    at u_k, minimize V over the tangent plane u = u_k + B t (a convex SOCP in (t, a),
    solved exactly even at kinks), then normalize; each step cannot increase V on the sphere
    (V(u/|u|) = V(u)/|u|^2 <= V(u) since |u| >= 1).
 
 Contacts with mu = 0 carry no tangential force: those equalities are eliminated exactly,
-which may restrict the feasible directions to a plane, a line, or nothing.
+which may restrict the feasible directions to a plane, a line, or nothing. Each contact's
+cone is scaled so that the solver's tolerance is relative to its normal force, whatever mu.
 """
 
 from __future__ import annotations
@@ -42,44 +50,62 @@ from typing import Any
 import numpy as np
 
 from . import _socp
-from ._util import mu_text, readonly
-from .exceptions import InputError
+from ._util import mu_text, readonly, require_finite
+from .exceptions import NumericalError
 from .grasp import Grasp, internal_force_basis
-from .posture import (
-    STANDARD_GRAVITY,
-    UP,
-    FrictionDetails,
-    PostureResult,
-    angles_of,
-    check_gravity,
-    closed_form_direction,
-    rotation_to_world,
-)
+from .inputs import DEFAULT_GRAVITY, check_angles, check_gravity, check_mu, number
+from .posture import PostureResult, angles_of, closed_form_direction, direction_from_angles, rotation_to_world
+from .tolerances import tol
 
-MARGIN_TOL = 1e-9  # a cone margin above this (in units of Mg) counts as strictly feasible
 SWEEP_DIRECTIONS = 800  # Fibonacci directions of the global sweep
-SWEEP_TOL = 1e-6  # the sweep only ranks directions; the refinement is solved to 1e-9
 CAP_DIRECTIONS = 400  # extra directions in the feasible cap when it is small
 SMALL_CAP = 0.05  # below this feasible share of the sweep, the cap is sampled densely
+LITTLE_FRICTION = 0.1  # contacts below this mu also get the frictionless limit's directions
+LIMIT_DIRECTIONS = 360  # directions of that limit when it is a plane
 STARTS = 8  # local minima of the sweep refined
 MM_ITERATIONS = 60
-MM_TOL = 1e-12  # relative decrease of V below which the refinement stops
+MARGIN_RANGE = (1.0, 100.0)  # friction safety factor S
+MIN_NORMAL_WEIGHTS = 1000.0  # largest squeeze, in object weights
 
 
-def check_mu(mu: Any, n: int) -> np.ndarray:
-    """Return per-contact friction coefficients (n,) from a scalar or a list.
+@dataclass(frozen=True)
+class FrictionDetails:
+    """What the friction model adds to a posture.
 
-    Raises:
-        InputError: not finite, negative, or a list of the wrong length.
+    Attributes:
+        mu: (n,) friction coefficients.
+        margin: the friction safety factor S the forces were planned with.
+        min_normal: the smallest normal force each contact keeps [N].
+        frictionless_cost: the paper's optimum (Mg)^2 / n [N^2].
+        frictionless_direction: (3,) the paper's optimal push direction: of the two
+            centroid-aligned ones (V(u) = V(-u)), the one nearer this posture.
+        angle_to_frictionless: angle between this posture's u and that direction [rad]
+            (None when not feasible).
+        feasible_fraction: share of all gravity directions where the grasp can hold.
+        normal_forces: (n,) normal force of each contact [N] (None when not feasible).
+        friction_usage: (n,) ``|f_t| / (mu f_n)`` of each contact: at most 1 / S by plan,
+            1 means on the point of slipping (None when not feasible).
+        reason: why no posture is feasible, or None.
     """
-    arr = np.atleast_1d(np.asarray(mu, dtype=float))
-    if arr.size == 1:
-        arr = np.full(n, float(arr[0]))
-    if arr.shape != (n,):
-        raise InputError(f"mu: give one value or one per contact ({n}), got {arr.size}")
-    if not np.isfinite(arr).all() or (arr < 0).any():
-        raise InputError(f"mu must be finite and >= 0, got {arr.tolist()}")
-    return arr
+
+    mu: np.ndarray
+    margin: float
+    min_normal: float
+    frictionless_cost: float
+    frictionless_direction: np.ndarray
+    angle_to_frictionless: float | None
+    feasible_fraction: float
+    normal_forces: np.ndarray | None
+    friction_usage: np.ndarray | None
+    reason: str | None = None
+
+    def __post_init__(self) -> None:
+        require_finite(
+            "friction",
+            normal_forces=self.normal_forces,
+            friction_usage=self.friction_usage,
+            angle_to_frictionless=self.angle_to_frictionless,
+        )
 
 
 @dataclass(frozen=True)
@@ -87,19 +113,56 @@ class ForceSolution:
     """The optimal contact forces at one posture.
 
     Attributes:
-        feasible: whether any force distribution inside the cones holds the object.
+        feasible: whether any force distribution within the constraints holds the object.
         u: (3,) push direction (opposite to gravity), mesh frame.
-        cost: V = sum |f_i|^2 [N^2] (inf when infeasible).
-        forces: (n, 3) force each contact applies to the object, mesh axes [N] (NaN when
-            infeasible).
-        internal: the internal-force coordinates a (units of Mg).
+        cost: V = sum |f_i|^2 [N^2], or None when infeasible.
+        forces: (n, 3) force each contact applies to the object, mesh axes [N], or None.
+        internal: the internal-force coordinates a (units of Mg), or None.
     """
 
     feasible: bool
     u: np.ndarray
-    cost: float
-    forces: np.ndarray
-    internal: np.ndarray
+    cost: float | None
+    forces: np.ndarray | None
+    internal: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class ForceBatch:
+    """Optimal costs at many postures.
+
+    Attributes:
+        feasible: (B,) whether each posture can hold.
+        cost: (B,) V [N^2] as a masked array, masked where the posture cannot hold (so
+            ``cost.min()`` is the best feasible one).
+    """
+
+    feasible: np.ndarray
+    cost: np.ma.MaskedArray
+
+
+def check_margin(value: Any) -> float:
+    """Return a friction safety factor S in [1, 100]."""
+    return number("margin", value, MARGIN_RANGE)
+
+
+def check_min_normal(value: Any, weight: float) -> float:
+    """Return a minimum normal force [N] in [0, 1000 Mg]."""
+    return number("min_normal", value, (0.0, MIN_NORMAL_WEIGHTS * weight), "N")
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """Constraint rows ``s = Su u + Sy y + s0`` in a product of cones ``dims``."""
+
+    Su: np.ndarray
+    Sy: np.ndarray
+    s0: np.ndarray
+    dims: np.ndarray
+
+    def h(self, U: np.ndarray) -> np.ndarray:
+        """(B, m) the rows' values at y = 0 for push directions U (B, 3)."""
+        return U @ self.Su.T + self.s0
 
 
 class FrictionModel:
@@ -107,167 +170,195 @@ class FrictionModel:
 
     Args:
         grasp: the grasp.
-        mu: friction coefficient, one value or one per contact.
+        mu: friction coefficient, one value or one per contact (below ``tol.mu_zero``: 0).
         g: gravity magnitude [m/s^2].
+        margin: friction safety factor S >= 1: every contact keeps ``|f_t| <= mu f_n / S``.
+        min_normal: every contact pushes at least this much [N].
     """
 
-    def __init__(self, grasp: Grasp, mu: Any, g: float = STANDARD_GRAVITY):
+    def __init__(
+        self,
+        grasp: Grasp,
+        mu: Any,
+        g: float = DEFAULT_GRAVITY,
+        *,
+        margin: float = 1.0,
+        min_normal: float = 0.0,
+    ):
         self.grasp = grasp
         self.g = check_gravity(g)
         n = grasp.n
         self.n = n
         self.mu = check_mu(mu, n)
+        self.margin = check_margin(margin)
         self.Mg = grasp.weight(self.g)
-        L = np.asarray(grasp.L)
-        self.N = internal_force_basis(L)  # (3n, k)
-        # minimum-norm forces per unit Mg u: Phi = L^+ support
-        q, r = np.linalg.qr(L.T)
-        self.Phi = q @ np.linalg.solve(r.T, np.asarray(grasp.support))  # (3n, 3)
+        self.min_normal = check_min_normal(min_normal, self.Mg)
+        self.fn = self.min_normal / self.Mg  # the squeeze in units of Mg
+        self.mu_plan = self.mu / self.margin  # the cones the forces are planned in
+        self.N = internal_force_basis(np.asarray(grasp.L))  # (3n, k)
+        self.Phi = np.asarray(grasp.force_map)  # (3n, 3): forces per unit Mg u
+        self._inward = -np.asarray(grasp.contacts.normals)
         frames = np.asarray(grasp.contacts.frames)
-        # cone coordinates s_i = S_i f_i: (mu f_n, f_x, f_y) in the contact frame, or f_n
-        rows, eq_rows, dims = [], [], []
+        self._tangents = frames[:, :, :2]
+        eq_rows = []
         for i in range(n):
-            T = frames[i]
-            block = np.zeros((3, 3 * n))
-            if self.mu[i] > 0:
-                block[0, 3 * i : 3 * i + 3] = -self.mu[i] * T[:, 2]
-                block[1, 3 * i : 3 * i + 3] = T[:, 0]
-                block[2, 3 * i : 3 * i + 3] = T[:, 1]
-                rows.append(block)
-                dims.append(3)
-            else:
-                block[0, 3 * i : 3 * i + 3] = -T[:, 2]
-                rows.append(block[:1])
-                dims.append(1)
+            if self.mu_plan[i] == 0:
                 eq = np.zeros((2, 3 * n))
-                eq[0, 3 * i : 3 * i + 3] = T[:, 0]
-                eq[1, 3 * i : 3 * i + 3] = T[:, 1]
+                eq[:, 3 * i : 3 * i + 3] = frames[i][:, :2].T
                 eq_rows.append(eq)
-        self.S = np.vstack(rows)
-        self.dims = np.array(dims, dtype=np.int64)
-        self.identity = np.zeros(len(self.S))  # the cones' identity element, stacked
-        o = 0
-        for q_ in dims:
-            self.identity[o] = 1.0
-            o += q_
         self._eliminate(np.vstack(eq_rows) if eq_rows else np.zeros((0, 3 * n)))
 
+    # ---- set-up ----
     def _eliminate(self, E_f: np.ndarray) -> None:
-        """Reduce to free variables y and allowed directions u = Qu omega (mu = 0 rows).
+        """Reduce to free variables y and allowed directions u = Qu w (mu = 0 rows).
 
         The equalities E_f (Phi u + N a) = 0 restrict (u, a) to a subspace; directions keep
-        the part of u it allows, and a = Ap u + Z y on it.
+        the part of u it allows, and a = Ap u + Z y on it (Ap u orthogonal to Z y).
         """
-        k = self.N.shape[1]
-        M = np.hstack([E_f @ self.Phi, E_f @ self.N])  # (e, 3 + k)
-        if len(M):
-            _, sv, vt = np.linalg.svd(M)
-            rank = int((sv > 1e-10 * max(1.0, sv.max())).sum())
-            basis = vt[rank:].T  # null space of M, (3 + k, r)
-        else:
-            basis = np.eye(3 + k)
-        # directions: the u-parts of the null space
-        Bu = basis[:3]
-        uu, su, _ = np.linalg.svd(Bu, full_matrices=False)
-        ru = int((su > 1e-10).sum())
-        self.Qu = uu[:, :ru]  # (3, ru) orthonormal basis of the allowed directions
-        if ru == 0:
-            self.Ap = np.zeros((k, 3))
-            self.Z = np.zeros((k, 0))
-            self.free_dims = 0
-        else:
-            # a = Ap u + Z y: least-norm a for u on the allowed subspace, Z spans the rest
-            E = E_f @ self.N
-            if len(E):
-                self.Ap = -np.linalg.pinv(E) @ (E_f @ self.Phi)
-                _, se, vte = np.linalg.svd(E)
-                re = int((se > 1e-10 * max(1.0, se.max())).sum())
-                self.Z = vte[re:].T
-            else:
-                self.Ap = np.zeros((k, 3))
-                self.Z = np.eye(k)
-            self.free_dims = self.Z.shape[1]
-        # cone coordinates in terms of (u, y): s = Cu u + Cy y
-        self.Cu = self.S @ (self.Phi + self.N @ self.Ap)
-        self.Cy = self.S @ self.N @ self.Z
-        self.Phi_e = np.vstack([self.Phi, self.Ap])  # |Phi u|^2 + |Ap u|^2 = |Phi_e u|^2
-        # the fixed-posture program's data, ready for the solver
+        self.Qu, self.Ap, self.Z = eliminate(E_f, self.Phi, self.N)
+        self.free_dims = self.Z.shape[1]
+        # forces per unit Mg: f = Fu u + Fy y
+        self.Fu = self.Phi + self.N @ self.Ap
+        self.Fy = self.N @ self.Z
+        self.Phi_e = np.vstack([self.Phi, self.Ap])  # cost: |Phi_e u|^2 + |y|^2
+        self.rows = self._fixed_rows()
         k = self.free_dims
         self._P = 2.0 * np.eye(k)
         self._c = np.zeros(k)
-        self._G = np.ascontiguousarray(-self.Cy)
-        self._work = (np.empty(k), np.empty(len(self.S)), np.empty(len(self.S)))
+        self._G = np.ascontiguousarray(-self.rows.Sy)
+
+    def _cone_block(self) -> tuple[np.ndarray, list[int]]:
+        """(m, 3n) cone coordinates of the forces, and the cone dims (no squeeze).
+
+        Contact i with friction: ``(mu f_n, f_x, f_y) / min(mu, 1)``, a second-order cone
+        scaled so that the solver's absolute tolerance is relative to f_n; without
+        friction: ``f_n``.
+        """
+        n = self.n
+        rows, dims = [], []
+        for i in range(n):
+            mu = self.mu_plan[i]
+            if mu > 0:
+                block = np.zeros((3, 3 * n))
+                block[0, 3 * i : 3 * i + 3] = mu * self._inward[i]
+                block[1:, 3 * i : 3 * i + 3] = self._tangents[i].T
+                rows.append(block / min(mu, 1.0))
+                dims.append(3)
+            else:
+                block = np.zeros((1, 3 * n))
+                block[0, 3 * i : 3 * i + 3] = self._inward[i]
+                rows.append(block)
+                dims.append(1)
+        return np.vstack(rows), dims
+
+    def _normal_block(self) -> np.ndarray:
+        """(n, 3n) the normal force of each contact."""
+        n = self.n
+        S = np.zeros((n, 3 * n))
+        for i in range(n):
+            S[i, 3 * i : 3 * i + 3] = self._inward[i]
+        return S
+
+    def _fixed_rows(self) -> _Rows:
+        """Rows of the fixed-posture program: cones, then f_n >= FN (when FN > 0)."""
+        C, dims = self._cone_block()
+        s0 = np.zeros(len(C))
+        if self.fn > 0:
+            Sn = self._normal_block()
+            C = np.vstack([C, Sn])
+            s0 = np.concatenate([s0, np.full(self.n, -self.fn)])
+            dims += [1] * self.n
+        return _Rows(C @ self.Fu, C @ self.Fy, s0, np.array(dims, dtype=np.int64))
+
+    def _homogeneous_rows(self, w_dims: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows in (w, y), w the allowed-direction coordinates: cones and f_n >= FN |w|.
+
+        The squeeze becomes the second-order cone ``(f_n / FN, w)``: homogeneous in (w, y),
+        convex, and equal to f_n >= FN on the unit sphere.
+
+        Returns:
+            (Sw (m, ru), Sy (m, k), dims).
+        """
+        C, dims = self._cone_block()
+        Sw = C @ self.Fu @ self.Qu
+        Sy = C @ self.Fy
+        if self.fn > 0:
+            Sn = self._normal_block()
+            ru = self.Qu.shape[1]
+            for i in range(self.n):
+                block_w = np.zeros((1 + ru, ru))
+                block_w[0] = Sn[i] @ self.Fu @ self.Qu / self.fn
+                block_w[1:] = np.eye(ru)
+                block_y = np.zeros((1 + ru, self.free_dims))
+                block_y[0] = Sn[i] @ self.Fy / self.fn
+                Sw, Sy = np.vstack([Sw, block_w]), np.vstack([Sy, block_y])
+                dims.append(1 + ru)
+        return Sw, Sy, np.array(dims, dtype=np.int64)
 
     # ---- fixed posture ----
     def _base_cost(self, U: np.ndarray) -> np.ndarray:
-        return np.einsum("ij,bj->bi", self.Phi_e, U) ** 2 @ np.ones(len(self.Phi_e))
+        return ((U @ self.Phi_e.T) ** 2).sum(axis=1)
 
-    def solve_many(self, U: np.ndarray, tol: float = _socp.TOL) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Optimal forces for many push directions at once.
-
-        Directions where the paper's minimum-norm forces already lie in every cone need no
-        internal force (y = 0 is then optimal); the others go to the batched cone solver.
-
-        Args:
-            U: (B, 3) unit push directions in the allowed subspace.
-            tol: the solver's relative tolerance.
-
-        Returns:
-            (feasible (B,), cost (B,) [N^2] with inf where infeasible, y (B, free_dims)).
-        """
+    def _solve_many(self, U: np.ndarray, accuracy: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(feasible (B,), cost (B,) [N^2] with inf where infeasible, y (B, k)) at unit U."""
         U = np.atleast_2d(np.asarray(U, dtype=float))
         B = len(U)
-        H = U @ self.Cu.T  # h(u) = Cu u
-        base = self._base_cost(U)
-        inside = _in_cones(H, self.dims)
+        H = self.rows.h(U)
+        inside = in_cones(H, self.rows.dims)  # the minimum-norm forces already hold
         Y = np.zeros((B, self.free_dims))
         feasible = inside.copy()
         rest = np.flatnonzero(~inside)
         if self.free_dims and len(rest):
-            status, Yr = _socp.solve_batch(self._P, self._c, self._G, H[rest], self.dims, tol)
+            status, Yr = _socp.solve_batch(self._P, self._c, self._G, H[rest], self.rows.dims, accuracy)
             feasible[rest] = status == _socp.OPTIMAL
-            Y[rest] = Yr
-        cost = np.where(feasible, (base + (Y * Y).sum(axis=1)) * self.Mg**2, np.inf)
+            Y[rest] = np.where(feasible[rest, None], Yr, 0.0)
+        cost = np.where(feasible, (self._base_cost(U) + (Y * Y).sum(axis=1)) * self.Mg**2, np.inf)
         return feasible, cost, Y
+
+    def solve_many(self, U: np.ndarray) -> ForceBatch:
+        """Optimal costs for many push directions at once (unit, mesh frame, (B, 3)).
+
+        Directions where the paper's minimum-norm forces already satisfy every constraint
+        need no internal force; the others go to the batched cone solver.
+        """
+        U = np.atleast_2d(np.asarray(U, dtype=float))
+        U = U / np.linalg.norm(U, axis=1, keepdims=True)
+        allowed = np.linalg.norm(U - (U @ self.Qu) @ self.Qu.T, axis=1) <= tol.cone_solve
+        feasible, cost, _ = self._solve_many(U, tol.cone_solve)
+        feasible &= allowed
+        return ForceBatch(feasible, np.ma.masked_array(np.where(feasible, cost, 0.0), mask=~feasible))
 
     def solve(self, u: np.ndarray) -> ForceSolution:
         """Optimal forces at one push direction u (unit, mesh frame)."""
         u = np.asarray(u, dtype=float)
         u = u / np.linalg.norm(u)
-        u_allowed = self.Qu @ (self.Qu.T @ u)
-        if np.linalg.norm(u - u_allowed) > 1e-9:
-            return self._infeasible(u)
-        h = self.Cu @ u
-        inside = bool(_in_cones(h[None], self.dims)[0])
+        if np.linalg.norm(u - self.Qu @ (self.Qu.T @ u)) > tol.cone_solve:
+            return ForceSolution(False, readonly(u), None, None, None)
+        h = self.rows.h(u[None])[0]
+        inside = bool(in_cones(h[None], self.rows.dims)[0])
         if self.free_dims == 0 or inside:
             ok, y = inside, np.zeros(self.free_dims)
         else:
-            x, s, z = self._work
-            status, _ = _socp.solve(self._P, self._c, self._G, h, self.dims, x, s, z, _socp.TOL)
-            ok, y = status == _socp.OPTIMAL, x.copy()
+            status, y, _, _ = _socp.solve_one(self._P, self._c, self._G, h, self.rows.dims)
+            ok = status == _socp.OPTIMAL
         if not ok:
-            return self._infeasible(u)
+            return ForceSolution(False, readonly(u), None, None, None)
         a = self.Ap @ u + self.Z @ y
-        f = self.Mg * (self.Phi @ u + self.N @ a)
+        f = self.Mg * (self.Fu @ u + self.Fy @ y)
         base = self.Phi_e @ u
         cost = float(self.Mg**2 * (base @ base + y @ y))
         return ForceSolution(True, readonly(u), cost, readonly(f.reshape(-1, 3)), readonly(a))
 
-    def _infeasible(self, u: np.ndarray) -> ForceSolution:
-        nan = np.full((self.n, 3), np.nan)
-        return ForceSolution(
-            False, readonly(u), math.inf, readonly(nan), readonly(np.full(self.N.shape[1], np.nan))
-        )
-
     def tangent_step(self, omega: np.ndarray) -> tuple[np.ndarray | None, float]:
         """Minimize V over the tangent plane at omega (allowed-direction coordinates).
 
-        Solves min |A (omega + B t)|^2 + |y|^2 s.t. C (omega + B t) + Cy y in K, a convex SOCP
-        in (t, y). Returns the minimizer w = omega + B t and V(w / |w|) = V(w) / |w|^2 in
-        units of (Mg)^2, or (None, inf) when the plane holds no feasible point.
+        Solves min |A (omega + B t)|^2 + |y|^2 s.t. the homogeneous rows at (omega + B t, y),
+        a convex SOCP in (t, y). Returns the minimizer w = omega + B t and
+        V(w / |w|) = V(w) / |w|^2 in units of (Mg)^2, or (None, inf) when the plane holds
+        no feasible point.
         """
-        A_u = self.Phi_e @ self.Qu  # cost = |A_u omega|^2 + |y|^2
-        C_u = self.Cu @ self.Qu
+        A_u = self.Phi_e @ self.Qu  # cost = |A_u w|^2 + |y|^2
+        Sw, Sy, dims = self._homogeneous_rows(self.Qu.shape[1])
         B = _tangent_basis(omega)
         nt, k = B.shape[1], self.free_dims
         AB = A_u @ B
@@ -276,8 +367,8 @@ class FrictionModel:
         P[nt:, nt:] = 2.0 * np.eye(k)
         c = np.zeros(nt + k)
         c[:nt] = 2.0 * AB.T @ (A_u @ omega)
-        G = -np.hstack([C_u @ B, self.Cy])
-        status, x, _, _ = _socp.solve_one(P, c, G, C_u @ omega, self.dims)
+        G = -np.hstack([Sw @ B, Sy])
+        status, x, _, _ = _socp.solve_one(P, c, G, Sw @ omega, dims)
         if status != _socp.OPTIMAL:
             return None, math.inf
         w = omega + B @ x[:nt]
@@ -287,28 +378,33 @@ class FrictionModel:
     # ---- per-contact quantities ----
     def normal_forces(self, forces: np.ndarray) -> np.ndarray:
         """(n,) normal force f . (-n) of each contact [N]."""
-        normals = np.asarray(self.grasp.contacts.normals)
-        return -np.einsum("ij,ij->i", np.asarray(forces), normals)
+        return np.einsum("ij,ij->i", np.asarray(forces), self._inward)
 
     def friction_usage(self, forces: np.ndarray) -> np.ndarray:
-        """(n,) |f_t| / (mu f_n): 1 on the cone's surface, 0 with no tangential force."""
-        f = np.asarray(forces)
-        normals = np.asarray(self.grasp.contacts.normals)
-        fn = -np.einsum("ij,ij->i", f, normals)
-        ft = np.linalg.norm(f + fn[:, None] * normals, axis=1)
-        limit = self.mu * np.maximum(fn, 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            usage = np.where(limit > 1e-12 * self.Mg, ft / limit, 0.0)
-        return usage
+        """(n,) |f_t| / (mu f_n): 1 on the point of slipping, 0 with no tangential force.
 
-    def cone_violation(self, forces: np.ndarray) -> float:
-        """Largest violation of a cone by the forces, relative to the weight (0 if inside)."""
-        s = self.S @ np.ravel(forces) / self.Mg
+        Relative to the contact's real mu, not the planned mu / S: a plan keeps it <= 1 / S.
+        A contact without friction, or without normal force, has usage 0 (it carries no
+        tangential force).
+        """
+        f = np.asarray(forces)
+        fn = self.normal_forces(f)
+        ft = np.linalg.norm(f - fn[:, None] * self._inward, axis=1)
+        limit = self.mu * np.maximum(fn, 0.0)
+        floor = tol.cone_solve * max(float(np.abs(f).max(initial=0.0)), self.Mg)
+        return np.where(limit > floor, ft / np.where(limit > floor, limit, 1.0), 0.0)
+
+    def violation(self, forces: np.ndarray) -> float:
+        """Largest violation of a planned constraint by the forces, relative to the weight (0 if none)."""
+        C, dims = self._cone_block()
+        values = C @ np.ravel(forces) / self.Mg
         worst, o = 0.0, 0
-        for q in self.dims:
-            t, v = s[o], s[o + 1 : o + q]
+        for q in dims:
+            t, v = values[o], values[o + 1 : o + q]
             worst = max(worst, float(np.linalg.norm(v) - t), float(-t))
             o += q
+        if self.fn > 0:
+            worst = max(worst, float((self.fn - self.normal_forces(forces) / self.Mg).max()))
         return worst
 
     # ---- feasibility over all postures ----
@@ -316,43 +412,86 @@ class FrictionModel:
         """Largest cone margin internal forces alone reach with |a| <= 1 (units of Mg).
 
         Positive: squeezing alone puts every contact strictly inside its cone, so every
-        posture is feasible (squeeze harder).
+        posture is feasible (squeeze harder; a minimum normal force only needs more).
         """
         if self.free_dims == 0:
             return -math.inf
-        return _margin(self.Cy, np.zeros((len(self.S), 0)), self.identity, self.dims)[0]
+        C, dims = self._cone_block()
+        return _margin(C @ self.Fy, np.zeros((len(C), 0)), np.array(dims, dtype=np.int64))[0]
 
     def posture_margin(self) -> tuple[float, np.ndarray | None]:
-        """Largest cone margin over all (u, a) with |(u, a)| <= 1, and its direction.
+        """Largest margin over all (u, a) with |(u, a)| <= 1, and its direction.
 
-        Positive: some postures are strictly feasible (the direction is one of them).
+        Positive: some postures are strictly feasible, the squeeze included (the direction
+        is one of them).
         """
         ru = self.Qu.shape[1]
         if ru == 0:
             return -math.inf, None
-        margin, w = _margin(self.Cy, self.Cu @ self.Qu, self.identity, self.dims)
-        omega = w[:ru]
-        if np.linalg.norm(omega) < 1e-12:
+        Sw, Sy, dims = self._homogeneous_rows(ru)
+        margin, wy = _margin(Sy, Sw, dims)
+        omega = wy[:ru]
+        if np.linalg.norm(omega) < tol.rank:
             return margin, None
         u = self.Qu @ omega
         return margin, u / np.linalg.norm(u)
 
 
-def _in_cones(S: np.ndarray, dims: np.ndarray) -> np.ndarray:
-    """(B,) whether each row of S (B, m) lies in every cone."""
-    out = np.empty(len(S), dtype=np.bool_)
-    _socp.in_cones(np.ascontiguousarray(S, dtype=np.float64), dims, out)
-    return out
+def in_cones(S: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """(B,) whether each row of S (B, m) lies in every cone of ``dims``."""
+    ok = np.ones(len(S), dtype=bool)
+    o = 0
+    for q in dims:
+        t = S[:, o]
+        ok &= t >= 0
+        if q > 1:
+            ok &= np.einsum("ij,ij->i", S[:, o + 1 : o + q], S[:, o + 1 : o + q]) <= t * t
+        o += q
+    return ok
 
 
-def _margin(
-    Cy: np.ndarray, Cw: np.ndarray, identity: np.ndarray, dims: np.ndarray
-) -> tuple[float, np.ndarray]:
-    """Max tau s.t. Cw w + Cy y - tau e in K, |(w, y)| <= 1; returns (tau, (w, y))."""
+def eliminate(E_f: np.ndarray, Phi: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Solve the equalities E_f (Phi u + N a) = 0 for the allowed u and a = Ap u + Z y.
+
+    One rank decision (``tol.rank`` relative to the largest singular value) serves both
+    the pseudo-inverse and the null space, so a direction is never half inverted.
+
+    Returns:
+        (Qu (3, ru) orthonormal allowed directions, Ap (k, 3), Z (k, free) orthonormal).
+    """
+    k = N.shape[1]
+    if len(E_f) == 0:
+        return np.eye(3), np.zeros((k, 3)), np.eye(k)
+    M = np.hstack([E_f @ Phi, E_f @ N])  # (e, 3 + k)
+    basis = _null_space(M)  # (3 + k, r)
+    uu, su, _ = np.linalg.svd(basis[:3], full_matrices=False)
+    Qu = uu[:, su > tol.rank]
+    if Qu.shape[1] == 0:
+        return Qu, np.zeros((k, 3)), np.zeros((k, 0))
+    E = E_f @ N
+    U, S, Vt = np.linalg.svd(E)
+    r = int((S > tol.rank * max(S.max(initial=0.0), 1.0)).sum())
+    pinv = Vt[:r].T @ np.diag(1.0 / S[:r]) @ U[:, :r].T
+    return Qu, -pinv @ (E_f @ Phi), Vt[r:].T
+
+
+def _null_space(M: np.ndarray) -> np.ndarray:
+    _, sv, vt = np.linalg.svd(M)
+    rank = int((sv > tol.rank * max(1.0, sv.max(initial=0.0))).sum())
+    return vt[rank:].T
+
+
+def _margin(Cy: np.ndarray, Cw: np.ndarray, dims: np.ndarray) -> tuple[float, np.ndarray]:
+    """Max tau s.t. Cw w + Cy y - tau e in K, |(w, y)| <= 1; returns (tau, (w, y)).
+
+    e is the cones' identity (1 on each cone's axis). Always feasible and bounded.
+    """
     nw, ny = Cw.shape[1], Cy.shape[1]
     nv = nw + ny
-    m = len(identity)
-    # x = (w, y, tau); cones: the contact cones, then the ball (1, w, y)
+    m = len(Cy)
+    identity = np.zeros(m)
+    identity[np.concatenate([[0], np.cumsum(dims)[:-1]])] = 1.0
+    # x = (w, y, tau); cones: the rows, then the ball (1, w, y)
     G = np.zeros((m + 1 + nv, nv + 1))
     h = np.zeros(m + 1 + nv)
     G[:m, :nw] = -Cw
@@ -364,8 +503,11 @@ def _margin(
     c[nv] = -1.0
     cone_dims = np.concatenate([dims, [1 + nv]]).astype(np.int64)
     status, x, _, _ = _socp.solve_one(np.zeros((nv + 1, nv + 1)), c, G, h, cone_dims)
-    if status != _socp.OPTIMAL:  # the margin problem is always feasible and bounded
-        raise RuntimeError(f"margin problem failed ({_socp.STATUS.get(status)})")
+    if status != _socp.OPTIMAL:
+        raise NumericalError(
+            "numerical failure: the friction feasibility program did not solve "
+            f"({_socp.STATUS.get(status)}); this is a bug in handpose, please report it with the input"
+        )
     return float(x[nv]), x[:nv]
 
 
@@ -390,18 +532,18 @@ class FrictionPosture:
 
     Attributes:
         feasible: whether any posture can hold the object.
-        u: (3,) optimal push direction, or the frictionless one when infeasible.
-        cost: V at the optimum [N^2] (inf when infeasible).
-        forces: (n, 3) forces at the optimum, mesh axes [N].
+        u: (3,) optimal push direction, or None when infeasible.
+        cost: V at the optimum [N^2], or None.
+        forces: (n, 3) forces at the optimum, mesh axes [N], or None.
         feasible_fraction: share of the sweep's directions that can hold.
         evaluations: fixed-posture problems solved.
         reason: why no posture is feasible, or None.
     """
 
     feasible: bool
-    u: np.ndarray
-    cost: float
-    forces: np.ndarray
+    u: np.ndarray | None
+    cost: float | None
+    forces: np.ndarray | None
     feasible_fraction: float
     evaluations: int
     reason: str | None
@@ -424,31 +566,51 @@ def restriction_note(model: FrictionModel) -> str | None:
     return f"contacts with mu = 0 restrict gravity to directions in {where}"
 
 
-def _sweep_directions(model: FrictionModel, n: int) -> np.ndarray:
-    """Unit directions spread over the allowed subspace (a sphere, circle or two points)."""
-    ru = model.Qu.shape[1]
+def subspace_directions(Qu: np.ndarray, n: int) -> np.ndarray:
+    """Unit directions spread over a subspace of directions (a sphere, circle or two points)."""
+    ru = Qu.shape[1]
     if ru == 3:
-        return fibonacci_sphere(n) @ model.Qu.T
+        return fibonacci_sphere(n) @ Qu.T
     if ru == 2:
         t = np.linspace(0, 2 * math.pi, n, endpoint=False)
-        return np.column_stack([np.cos(t), np.sin(t)]) @ model.Qu.T
-    return np.vstack([model.Qu[:, 0], -model.Qu[:, 0]])
+        return np.column_stack([np.cos(t), np.sin(t)]) @ Qu.T
+    if ru == 1:
+        return np.vstack([Qu[:, 0], -Qu[:, 0]])
+    return np.zeros((0, 3))
 
 
-def _cap_directions(center: np.ndarray, n: int, model: FrictionModel) -> np.ndarray:
+def _cap_directions(center: np.ndarray, n: int) -> np.ndarray:
     """Directions in growing caps around a feasible direction, densest near it."""
-    ru = model.Qu.shape[1]
-    if ru < 3:
-        return np.zeros((0, 3))
     B = _tangent_basis(center)
     k = np.arange(n) + 0.5
     radius = 0.5 * np.sqrt(k / n)  # [rad] up to ~29 deg, uniform in area
     phi = math.pi * (3.0 - math.sqrt(5.0)) * k
-    d = (
+    return (
         center[None, :] * np.cos(radius)[:, None]
         + (np.cos(phi)[:, None] * B[:, 0] + np.sin(phi)[:, None] * B[:, 1]) * np.sin(radius)[:, None]
     )
-    return d
+
+
+def _frictionless_limit_directions(model: FrictionModel) -> np.ndarray:
+    """Directions that would hold if the contacts with little friction had none.
+
+    As mu -> 0 the feasible set shrinks onto the frictionless one (a plane or a line of
+    directions), too thin for the sweep: sampling it directly makes the answer meet the
+    mu = 0 one.
+    """
+    small = (model.mu_plan > 0) & (model.mu_plan < LITTLE_FRICTION)
+    if not small.any():
+        return np.zeros((0, 3))
+    frames = np.asarray(model.grasp.contacts.frames)
+    eq = []
+    for i in np.flatnonzero((model.mu_plan == 0) | small):
+        row = np.zeros((2, 3 * model.n))
+        row[:, 3 * i : 3 * i + 3] = frames[i][:, :2].T
+        eq.append(row)
+    Qu, _, _ = eliminate(np.vstack(eq), model.Phi, model.N)
+    if Qu.shape[1] == 3:
+        return np.zeros((0, 3))
+    return subspace_directions(Qu, LIMIT_DIRECTIONS)
 
 
 def _local_minima(U: np.ndarray, cost: np.ndarray, count: int) -> list[int]:
@@ -458,7 +620,7 @@ def _local_minima(U: np.ndarray, cost: np.ndarray, count: int) -> list[int]:
     finite = np.flatnonzero(np.isfinite(cost))
     if len(finite) == 0:
         return []
-    order = finite[np.argsort(cost[finite])]
+    order = finite[np.argsort(cost[finite], kind="stable")]
     cand = order[: max(64, 8 * count)]
     _, neighbours = cKDTree(U).query(U[cand], k=min(9, len(U)))
     picked = [int(i) for i, nb in zip(cand, neighbours) if cost[i] <= cost[nb[1:]].min()][:count]
@@ -468,25 +630,25 @@ def _local_minima(U: np.ndarray, cost: np.ndarray, count: int) -> list[int]:
 def _refine(model: FrictionModel, u0: np.ndarray, cost0: float) -> tuple[np.ndarray, float, int]:
     """Majorize-minimize on the sphere from u0: tangent-plane SOCPs, then normalize.
 
-    Returns (u, cost [N^2], SOCPs solved).
+    Returns (u, cost [N^2] as the refinement measured it, SOCPs solved).
     """
     Q = model.Qu
     if Q.shape[1] < 2:
         return u0, cost0, 0
     omega = Q.T @ u0
     omega /= np.linalg.norm(omega)
-    cost = cost0 / model.Mg**2 * (1 + 10 * SWEEP_TOL)  # cost0 came from the looser sweep
+    cost = cost0 / model.Mg**2 * (1 + 10 * tol.cone_sweep)  # cost0 came from the looser sweep
     solves = 0
     for _ in range(MM_ITERATIONS):
         w, value = model.tangent_step(omega)
         solves += 1
-        if w is None or value > cost * (1 + 1e-12):
+        if w is None or value > cost * (1 + tol.refine):
             break  # no feasible step, or no descent (numerical floor)
         new = w / np.linalg.norm(w)
         step = float(np.linalg.norm(new - omega))
         decrease = cost - value
         omega, cost = new, value
-        if decrease <= MM_TOL * max(cost, 1e-300) or step < 1e-12:
+        if decrease <= tol.refine * cost or step < tol.refine:
             break
     u = Q @ omega
     return u / np.linalg.norm(u), cost * model.Mg**2, solves
@@ -498,60 +660,50 @@ def optimize_posture(model: FrictionModel) -> FrictionPosture:
     Deterministic: an exact feasibility test, a dense batch sweep and tangent-plane
     refinement from the best local minima (see the module docstring).
     """
-    evaluations = 0
-    squeeze = model.squeeze_margin()
-    evaluations += 1
+    evaluations = 1
     seed_u = None
-    if squeeze <= MARGIN_TOL:
+    if model.squeeze_margin() <= tol.cone_margin:
         margin, seed_u = model.posture_margin()
         evaluations += 1
-        if margin <= MARGIN_TOL or seed_u is None:
+        if margin <= tol.cone_margin or seed_u is None:
             return FrictionPosture(
-                feasible=False,
-                u=UP.copy(),
-                cost=math.inf,
-                forces=np.full((model.n, 3), np.nan),
-                feasible_fraction=0.0,
-                evaluations=evaluations,
-                reason=_infeasible_reason(model, margin),
+                False, None, None, None, 0.0, evaluations, _infeasible_reason(model, margin)
             )
-    U = _sweep_directions(model, SWEEP_DIRECTIONS)
-    feasible, cost, _ = model.solve_many(U, SWEEP_TOL)
+    U = subspace_directions(model.Qu, SWEEP_DIRECTIONS)
+    feasible, cost, _ = model._solve_many(U, tol.cone_sweep)
     evaluations += len(U)
     fraction = feasible_share(model, feasible)
-    if seed_u is not None and fraction < SMALL_CAP:
-        extra = _cap_directions(seed_u, CAP_DIRECTIONS, model)
-        if len(extra):
-            f2, c2, _ = model.solve_many(extra, SWEEP_TOL)
-            evaluations += len(extra)
-            U = np.vstack([U, extra, seed_u[None]])
-            seed = model.solve(seed_u)
-            feasible = np.concatenate([feasible, f2, [seed.feasible]])
-            cost = np.concatenate([cost, c2, [seed.cost]])
-            evaluations += 1
-    best_u, best_cost = None, math.inf
+    extra = [_frictionless_limit_directions(model)]
+    if seed_u is not None:
+        extra.append(seed_u[None])
+        if fraction < SMALL_CAP and model.Qu.shape[1] == 3:
+            extra.append(_cap_directions(seed_u, CAP_DIRECTIONS))
+    extra_u = np.vstack(extra)
+    if len(extra_u):
+        f2, c2, _ = model._solve_many(extra_u, tol.cone_sweep)
+        evaluations += len(extra_u)
+        U, feasible, cost = (
+            np.vstack([U, extra_u]),
+            np.concatenate([feasible, f2]),
+            np.concatenate([cost, c2]),
+        )
+    candidates = []
     for i in _local_minima(U, cost, STARTS):
-        u, c, solves = _refine(model, U[i], float(cost[i]))
+        u, _, solves = _refine(model, U[i], float(cost[i]))
         evaluations += solves
-        if c < best_cost:
-            best_u, best_cost = u, c
-    if best_u is None:  # pragma: no cover - the margin proved feasibility
-        raise RuntimeError("no feasible direction found although the margin is positive")
-    sol = model.solve(best_u)
-    evaluations += 1
-    if not sol.feasible or sol.cost > best_cost * (1 + 1e-6):
-        # the refined point sits on the feasibility boundary: keep the best sweep point
-        i = int(np.argmin(cost))
-        sol = model.solve(U[i])
-    return FrictionPosture(
-        feasible=True,
-        u=sol.u,
-        cost=sol.cost,
-        forces=sol.forces,
-        feasible_fraction=fraction,
-        evaluations=evaluations,
-        reason=None,
-    )
+        candidates.extend([u, U[i]])
+    best = None
+    for u in candidates:  # each candidate evaluated exactly; the refinement's own value is not trusted
+        sol = model.solve(u)
+        evaluations += 1
+        if sol.feasible and (best is None or sol.cost < best.cost):
+            best = sol
+    if best is None:  # the margin proved feasibility, so the seed direction holds
+        raise NumericalError(
+            "numerical failure: no feasible direction found although the feasibility margin is "
+            "positive; this is a bug in handpose, please report it with the input"
+        )
+    return FrictionPosture(True, best.u, best.cost, best.forces, fraction, evaluations, None)
 
 
 def _infeasible_reason(model: FrictionModel, margin: float) -> str:
@@ -561,15 +713,24 @@ def _infeasible_reason(model: FrictionModel, margin: float) -> str:
             "no gravity direction can be held: contacts with mu = 0 transmit only normal forces, "
             "and those cannot balance both the weight and its torque here"
         )
+    planned = ""
+    if model.margin > 1 or model.fn > 0:
+        planned = f" planned with margin {model.margin:g} and min_normal {model.min_normal:g} N"
     return (
-        f"no gravity direction can be held with mu = {mu_text(model.mu)}: at every posture some "
+        f"no gravity direction can be held with mu = {mu_text(model.mu)}{planned}: at every posture some "
         f"contact would have to pull or slip (best friction-cone margin {margin:.3g} x Mg, it must "
-        "be positive); more friction or other contacts are needed"
+        "be positive); more friction, a smaller margin or other contacts are needed"
     )
 
 
 def friction_result(
-    grasp: Grasp, mu: Any, g: float = STANDARD_GRAVITY, posture: tuple[float, float] | None = None
+    grasp: Grasp,
+    mu: Any,
+    g: float = DEFAULT_GRAVITY,
+    posture: tuple[float, float] | None = None,
+    *,
+    margin: float = 1.0,
+    min_normal: float = 0.0,
 ) -> PostureResult:
     """The friction model's posture result: optimal over the sphere, or at a given posture.
 
@@ -578,14 +739,19 @@ def friction_result(
         mu: friction coefficient (one, or one per contact).
         g: gravity [m/s^2].
         posture: the paper's (phi, theta) [rad] to evaluate at, or None to optimize.
+        margin: friction safety factor S >= 1.
+        min_normal: smallest normal force of every contact [N].
 
     Returns:
         A PostureResult with ``model="friction"`` and ``friction`` details; ``feasible``
         False (with a reason) when no force distribution can hold the object.
     """
-    from .posture import check_angles, direction_from_angles
+    model = FrictionModel(grasp, mu, g, margin=margin, min_normal=min_normal)
+    return _result(model, posture)
 
-    model = FrictionModel(grasp, mu, g)
+
+def _result(model: FrictionModel, posture: tuple[float, float] | None) -> PostureResult:
+    grasp = model.grasp
     u_paper, _ = closed_form_direction(grasp)
     paper_cost = grasp.cost(u_paper, model.g)
     if posture is None:
@@ -596,42 +762,46 @@ def friction_result(
         phi, theta = check_angles(*posture)
         sol = model.solve(direction_from_angles(phi, theta))
         u, feasible, forces, cost = sol.u, sol.feasible, sol.forces, sol.cost
-        U = _sweep_directions(model, SWEEP_DIRECTIONS)
-        fraction = feasible_share(model, model.solve_many(U, SWEEP_TOL)[0])
+        fraction = feasible_share(
+            model, model._solve_many(subspace_directions(model.Qu, SWEEP_DIRECTIONS), tol.cone_sweep)[0]
+        )
         reason = (
-            None if feasible else "no force distribution inside the friction cones holds the object there"
+            None if feasible else "no force distribution within the friction cones holds the object there"
         )
         mode, method = "given", "given"
-    loaded = model.solve(UP)
-    phi, theta = angles_of(u)
-    if feasible and float(u @ u_paper) < 0:
+    loaded = model.solve(np.array([0.0, 0.0, 1.0]))
+    if u is not None and float(u @ u_paper) < 0:
         u_paper = -u_paper  # V(u) = V(-u): compare with the nearer centroid-aligned posture
-    forces_a = np.asarray(forces)
     details = FrictionDetails(
         mu=readonly(model.mu),
+        margin=model.margin,
+        min_normal=model.min_normal,
         frictionless_cost=float(paper_cost),
         frictionless_direction=readonly(u_paper),
-        angle_to_frictionless=float(math.acos(max(-1.0, min(1.0, float(u @ u_paper))))) if feasible else None,
+        angle_to_frictionless=(
+            float(math.acos(max(-1.0, min(1.0, float(u @ u_paper))))) if feasible and u is not None else None
+        ),
         feasible_fraction=fraction,
-        normal_forces=readonly(model.normal_forces(forces_a) if feasible else np.full(model.n, np.nan)),
-        friction_usage=readonly(model.friction_usage(forces_a) if feasible else np.full(model.n, np.nan)),
+        normal_forces=readonly(model.normal_forces(forces)) if feasible else None,
+        friction_usage=readonly(model.friction_usage(forces)) if feasible else None,
         reason=reason,
     )
     frames = np.asarray(grasp.contacts.frames)
+    phi, theta = angles_of(u) if u is not None else (None, None)
     return PostureResult(
         mode=mode,
         model="friction",
         method=method,
         feasible=bool(feasible),
         gravity=model.g,
-        gravity_direction=readonly(-u),
+        gravity_direction=None if u is None else readonly(-u),
         phi=phi,
         theta=theta,
-        rotation=readonly(rotation_to_world(u)),
+        rotation=None if u is None else readonly(rotation_to_world(u)),
         cost=float(cost) if feasible else None,
-        cost_as_loaded=float(loaded.cost) if loaded.feasible else None,
-        forces=readonly(forces_a),
-        contact_forces=readonly(np.einsum("nji,nj->ni", frames, forces_a)),
+        cost_as_loaded=loaded.cost,
+        forces=readonly(forces) if feasible else None,
+        contact_forces=readonly(np.einsum("nji,nj->ni", frames, forces)) if feasible else None,
         note=restriction_note(model),
         friction=details,
         grasp=grasp,

@@ -9,6 +9,8 @@ the same forces (the tests check it).
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,12 +19,14 @@ from ._util import readonly
 from .contacts import ContactSet
 from .exceptions import InputError
 from .objects import RigidObject
+from .tolerances import tol
 
 
 def skew(p: np.ndarray) -> np.ndarray:
     """Return the cross-product matrix R_i of eq. (6): ``skew(p) @ f == cross(p, f)``."""
-    x, y, z = p
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    import pinocchio as pin
+
+    return pin.skew(np.asarray(p, dtype=float))
 
 
 def grasp_matrix_object(points: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
@@ -180,6 +184,14 @@ class Grasp:
         """Return the minimum-norm object-frame forces ``L^+ wrench`` (eq. 11) as (n, 3)."""
         return (_pinv_apply(self.L, wrench)).reshape(-1, 3)
 
+    @functools.cached_property
+    def force_map(self) -> np.ndarray:
+        """(3n, 3) Phi: the minimum-norm stacked forces per unit M g u, ``L^+ support``.
+
+        The forces holding the object at push direction u are ``M g Phi u`` (eq. 11).
+        """
+        return readonly(_pinv_apply(self.L, self.support))
+
     def forces(self, u: np.ndarray, g: float) -> np.ndarray:
         """Return the minimum-norm forces (n, 3), object frame, holding the object at u."""
         return self.min_norm_forces(self.wrench(u, g))
@@ -202,6 +214,39 @@ class Grasp:
     def residual(self, forces: np.ndarray, u: np.ndarray, g: float) -> float:
         """Return ``|L f - wrench|``, how far object-frame forces are from balance [N, N m]."""
         return float(np.linalg.norm(self.L @ np.ravel(forces) - self.wrench(u, g)))
+
+
+def rotational_stiffness_matrix(points: np.ndarray, com: np.ndarray, forces: np.ndarray) -> np.ndarray:
+    """Return the (3, 3) stiffness of the object's rotation when the contact forces stay fixed.
+
+    Derivation: forces f_i act at points r_i (from the COM) that turn with the object; the
+    forces themselves keep their directions (applied by something that does not turn with
+    the object), and gravity acts at the COM, so it adds no torque about it. Turning the
+    object by a small rotation vector dtheta moves r_i to r_i + dtheta x r_i, so the torque
+    about the COM changes by
+
+        dtau = sum_i (dtheta x r_i) x f_i = sum_i [r_i (f_i . dtheta) - dtheta (r_i . f_i)]
+             = -[(sum_i f_i . r_i) I - sum_i r_i f_i^T] dtheta.
+
+    The restoring stiffness ``K = (sum_i f_i . r_i) I - sym(sum_i f_i r_i^T)`` (the
+    antisymmetric part vanishes at equilibrium: it is the net torque). A positive
+    eigenvalue is a stable direction of rotation, a negative one tips over. For the paper's
+    optimum (every f_i = Mg u / n) it is ``Mg h (I - u u^T)`` with h the height of the
+    contact centroid above the COM: stable about horizontal axes when the centroid is
+    above, free about the vertical.
+
+    Args:
+        points: (n, 3) contact positions [m].
+        com: (3,) centre of mass [m].
+        forces: (n, 3) forces the contacts apply [N], same frame as the points.
+
+    Returns:
+        (3, 3) symmetric K [N m / rad], in the frame of the inputs.
+    """
+    r = np.asarray(points, dtype=float) - np.asarray(com, dtype=float)
+    f = np.asarray(forces, dtype=float)
+    M = f.T @ r  # sum_i f_i r_i^T
+    return float(np.einsum("ij,ij->", f, r)) * np.eye(3) - 0.5 * (M + M.T)
 
 
 def _whiten(L: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -272,7 +317,8 @@ def cost_coefficients(points: np.ndarray) -> tuple[float, float, float, float, f
     p = np.asarray(points, dtype=float)
     scale = np.abs(p).max()
     s = p.sum(axis=0)
-    if abs(s[0]) > 1e-9 * scale * len(p) or abs(s[1]) > 1e-9 * scale * len(p):
+    off_axis = tol.centroid_on_com * scale * len(p)
+    if abs(s[0]) > off_axis or abs(s[1]) > off_axis:
         raise InputError("eq. (44) needs the contact centroid on the Z axis (eq. 33-34)")
     LLt = grasp_matrix_object(p) @ grasp_matrix_object(p).T  # eq. (36)
     E0 = float(np.linalg.det(LLt))
@@ -317,20 +363,21 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     For opposite vectors the rotation is by pi about an axis orthogonal to a, chosen as
     the object's X axis when it is orthogonal to a, else the component of X (or Y) that is.
     """
+    from scipy.spatial.transform import Rotation
+
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     v = np.cross(a, b)
-    c = float(a @ b)
-    s = float(np.linalg.norm(v))
-    if s < 1e-15 and c > 0:
+    sin = float(np.linalg.norm(v))
+    if sin > 0.0:  # the axis a x b, the angle from atan2: accurate up to opposite vectors
+        k = v / sin
+        k -= (k @ a) * a  # near opposite vectors a x b loses orthogonality to a
+        k /= np.linalg.norm(k)
+        return Rotation.from_rotvec(k * math.atan2(sin, float(a @ b))).as_matrix()
+    if float(a @ b) > 0:
         return np.eye(3)
-    if s < 1e-15:
-        axis = np.array([1.0, 0.0, 0.0]) - a[0] * a
-        if np.linalg.norm(axis) < 1e-6:
-            axis = np.array([0.0, 1.0, 0.0]) - a[1] * a
-        axis /= np.linalg.norm(axis)
-        return 2.0 * np.outer(axis, axis) - np.eye(3)
-    k = v / s
-    K = skew(k)
-    angle = np.arctan2(s, c)
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+    axis = np.array([1.0, 0.0, 0.0]) - a[0] * a
+    if np.linalg.norm(axis) < 0.5:
+        axis = np.array([0.0, 1.0, 0.0]) - a[1] * a
+    axis /= np.linalg.norm(axis)
+    return 2.0 * np.outer(axis, axis) - np.eye(3)

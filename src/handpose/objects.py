@@ -1,13 +1,15 @@
 """Rigid objects from meshes: convex hull, mass properties, shipped objects.
 
-The paper's objects are convex, so handpose works on the convex hull of whatever mesh it is
-given (a non-convex or open mesh is accepted with a warning). Mass properties are those of
-the hull, with a uniform density.
+The paper's objects are convex, so fingers touch the convex hull of whatever mesh handpose
+is given. The mass properties are the mesh's own when it is a closed volume (a watertight,
+consistently wound mesh, convex or not) and its hull's otherwise, with a uniform density;
+``mass_from`` says which. Everything scale-dependent is computed on coordinates normalized
+to the mesh's extent, so a millimetre file and a metre file give the same object.
 """
 
 from __future__ import annotations
 
-import math
+import functools
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -18,37 +20,41 @@ import numpy as np
 
 from ._io import read_toml
 from ._resources import data_dir, shipped_names
-from ._util import positive_number, readonly
+from ._util import readonly, require_finite
 from .exceptions import HandposeWarning, InputError, MeshError, UnknownName
+from .inputs import MASS, SIZE, check_mass, check_scale, mass_rule, parse_points
 from .tolerances import tol
 
 if TYPE_CHECKING:  # pragma: no cover
     import pinocchio
     import trimesh
 
-DEFAULT_DENSITY = 1000.0  # [kg/m^3] water; used when neither mass nor density is given
+    from .collision import MeshGeometry
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
+_FORMAT = {".stl": "STL", ".obj": "OBJ", ".ply": "PLY", ".off": "OFF", ".glb": "glTF binary", ".gltf": "glTF"}
 
 
 @dataclass(frozen=True)
 class RigidObject:
-    """A rigid convex object: the convex hull of a mesh with uniform density.
+    """A rigid object: a mesh, the convex hull the fingers touch, and its mass properties.
 
     Attributes:
         name: short name (the shipped name or the file's stem).
         source: where the mesh came from (a path).
         scale: factor applied to the mesh's coordinates to get metres.
-        mesh: the input mesh, scaled to metres (what the user gave, for display).
-        hull: its convex hull, the body handpose computes with [m].
+        mesh: the input mesh, scaled to metres, faces wound outward when it is closed.
+        hull: its convex hull [m], without degenerate facets: the surface contacts lie on.
         mass: [kg].
         density: [kg/m^3].
-        mass_source: ``"mass"``, ``"density"`` or ``"default density"``.
-        volume: hull volume [m^3].
+        mass_source: what decided the mass: ``"mass"``, ``"density"`` or ``"default density"``.
+        mass_from: whose volume, COM and inertia these are: ``"mesh"`` (a closed volume) or
+            ``"hull"`` (the mesh is open or inconsistently wound).
+        volume: volume of that body [m^3].
         com: (3,) centre of mass in the mesh frame [m].
         inertia: (3, 3) inertia about the COM, mesh axes [kg m^2].
-        convex: whether the input mesh was convex.
-        watertight: whether the input mesh was watertight.
+        convex: whether the input mesh is a closed convex volume.
+        watertight: whether the input mesh is watertight.
         size: largest extent of the hull's bounding box [m]; length tolerances scale with it.
         description: free text from the object's TOML, if any.
         default_contacts: (n, 3) contacts from the object's TOML [m], or None.
@@ -62,6 +68,7 @@ class RigidObject:
     mass: float
     density: float
     mass_source: str
+    mass_from: str
     volume: float
     com: np.ndarray
     inertia: np.ndarray
@@ -71,12 +78,29 @@ class RigidObject:
     description: str = ""
     default_contacts: np.ndarray | None = None
 
+    def __post_init__(self) -> None:
+        require_finite("object", mass=self.mass, com=self.com, inertia=self.inertia, volume=self.volume)
+
     @property
     def spatial_inertia(self) -> pinocchio.Inertia:
         """The object's inertia as a ``pin.Inertia`` (mass, COM, inertia about the COM)."""
         import pinocchio as pin
 
         return pin.Inertia(self.mass, np.array(self.com), np.array(self.inertia))
+
+    @functools.cached_property
+    def hull_geometry(self) -> MeshGeometry:
+        """The hull as collision geometry (built once, shared by every stage that needs it)."""
+        from .collision import MeshGeometry
+
+        return MeshGeometry(self.hull.vertices, self.hull.faces)
+
+    @functools.cached_property
+    def mesh_geometry(self) -> MeshGeometry:
+        """The input mesh as collision geometry (for the distance of contacts to its surface)."""
+        from .collision import MeshGeometry
+
+        return MeshGeometry(self.mesh.vertices, self.mesh.faces)
 
 
 def _read_mesh(path: Path) -> trimesh.Trimesh:
@@ -96,17 +120,34 @@ def _read_mesh(path: Path) -> trimesh.Trimesh:
             f"use one of {', '.join(MESH_SUFFIXES)}",
             str(path),
         )
+    kind = _FORMAT[suffix]
     try:
         loaded = trimesh.load(str(path), force="mesh", process=False)
-    except Exception as err:  # trimesh raises many types for broken files
-        raise MeshError(f"cannot read mesh '{path}': {err or type(err).__name__}", str(path)) from err
+    except (ValueError, OSError) as err:  # a reader's own message about the file's content
+        detail = " ".join(str(err).split())[:120]
+        raise MeshError(f"cannot read mesh '{path}': not a valid {kind} file ({detail})", str(path)) from err
+    except Exception as err:  # readers fail on corrupt files with internal errors: hide those
+        raise MeshError(f"cannot read mesh '{path}': not a valid {kind} file", str(path)) from err
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise MeshError(f"mesh file '{path}' holds no triangles", str(path))
     return loaded
 
 
-def _solid(raw: trimesh.Trimesh, scale: float, path: str) -> tuple[Any, Any, bool, bool]:
-    """Scale a raw mesh and return (mesh, hull, convex, watertight)."""
+@dataclass(frozen=True)
+class _Solid:
+    mesh: Any  # scaled input mesh
+    hull: Any  # its convex hull, degenerate facets removed
+    watertight: bool
+    closed: bool  # a closed, consistently wound volume
+    convex: bool
+    hull_ratio: float  # hull volume / mesh volume (closed meshes), else nan
+
+
+def _normalized_mesh(raw: trimesh.Trimesh, path: str) -> tuple[Any, np.ndarray, float]:
+    """The raw mesh's used vertices centred and divided by its extent, merged and cleaned.
+
+    Returns (mesh in normalized coordinates, centre, extent) in the file's units.
+    """
     import trimesh
 
     vertices = np.asarray(raw.vertices, dtype=float)
@@ -117,24 +158,64 @@ def _solid(raw: trimesh.Trimesh, scale: float, path: str) -> tuple[Any, Any, boo
     if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
         raise MeshError(f"mesh '{path}' has faces that index missing vertices", path)
     used = np.unique(faces)
-    mesh = trimesh.Trimesh(vertices[used], np.searchsorted(used, faces), process=True)
-    mesh.apply_scale(scale)
-    points = np.asarray(mesh.vertices)
-    extent = np.ptp(points, axis=0).max() if len(points) else 0.0
-    if extent <= 0.0:
+    points = vertices[used]
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    extent = float((hi - lo).max())
+    if not extent > 0.0:
         raise MeshError(f"mesh '{path}' is a single point", path)
+    centre = 0.5 * (lo + hi)
+    mesh = trimesh.Trimesh((points - centre) / extent, np.searchsorted(used, faces), process=False)
+    mesh.merge_vertices(digits_vertex=int(round(-np.log10(tol.merge))))
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.update_faces(mesh.unique_faces())
+    mesh.remove_unreferenced_vertices()
+    return mesh, centre, extent
+
+
+def _solid(raw: trimesh.Trimesh, scale: float, path: str) -> _Solid:
+    """Scale a raw mesh, orient it, and compute its convex hull (all in normalized units)."""
+    import trimesh
+
+    mesh, centre, extent = _normalized_mesh(raw, path)
+    metres = extent * scale
+    if not SIZE[0] <= metres <= SIZE[1]:
+        raise InputError(
+            f"mesh '{Path(path).name}' is {metres:.3g} m across after scale {scale:g}: handpose handles "
+            f"objects from {SIZE[0] * 1000:g} mm to {SIZE[1]:g} m across; check the scale "
+            "(contacts and sizes are in metres)"
+        )
+    if len(mesh.faces) == 0:
+        raise MeshError(f"mesh '{path}' is flat: all its triangles are degenerate", path)
+    watertight = bool(mesh.is_watertight)
+    closed = watertight and bool(mesh.is_winding_consistent)
+    if closed and mesh.volume < 0:
+        mesh.invert()  # wound inward throughout: the same solid
+    closed = closed and mesh.volume > tol.flat
     try:
-        hull = trimesh.convex.convex_hull(points, qhull_options="QbB Pp Qt")
+        hull = trimesh.convex.convex_hull(np.asarray(mesh.vertices))
     except Exception as err:  # scipy.spatial.QhullError for flat or degenerate input
         raise MeshError(
             f"mesh '{path}' is flat (all its points lie in a plane or on a line): it has no volume to hold",
             path,
         ) from err
-    if not (hull.volume > tol.flat * extent**3):
+    keep = hull.area_faces > tol.degenerate_facet
+    if not keep.all():  # zero-area facets (coincident or collinear corners) have no normal
+        hull.update_faces(keep)
+        hull.remove_unreferenced_vertices()
+    if not (hull.volume > tol.flat):
         raise MeshError(f"mesh '{path}' is flat: its convex hull has no volume", path)
-    watertight = bool(mesh.is_watertight)
-    convex = bool(watertight and mesh.is_convex)
-    return mesh, hull, convex, watertight
+    ratio = float(hull.volume / mesh.volume) if closed else float("nan")
+    convex = closed and ratio <= 1.0 + tol.convex_volume
+    for m in (mesh, hull):
+        m.apply_transform(_affine(metres, centre * scale))
+    return _Solid(mesh, hull, watertight, closed, convex, ratio)
+
+
+def _affine(factor: float, offset: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] *= factor
+    T[:3, 3] = offset
+    return T
 
 
 def _resolve_source(source: str | os.PathLike[str]) -> tuple[str, Path, dict[str, Any]]:
@@ -161,43 +242,6 @@ def _mesh_of(desc: dict[str, Any], toml_path: Path) -> Path:
     return (toml_path.parent / mesh).resolve()
 
 
-def parse_points(value: Any, what: str = "contacts") -> np.ndarray:
-    """Parse contact points from a TOML list or a CLI string into an (n, 3) array.
-
-    Args:
-        value: a list of 3-lists, an (n, 3) array, or a string ``"x,y,z;x,y,z;..."``.
-        what: the name used in error messages.
-
-    Raises:
-        InputError: malformed or non-finite values.
-    """
-    if isinstance(value, str):
-        rows = [r for r in value.replace("\n", ";").split(";") if r.strip()]
-        if not rows:
-            raise InputError(f"{what}: no points given")
-        parsed = []
-        for k, row in enumerate(rows):
-            parts = row.replace(" ", ",").split(",")
-            parts = [p for p in parts if p]
-            if len(parts) != 3:
-                raise InputError(f"{what}: point {k + 1} '{row.strip()}' must have 3 coordinates x,y,z")
-            try:
-                parsed.append([float(p) for p in parts])
-            except ValueError as err:
-                raise InputError(f"{what}: point {k + 1} '{row.strip()}' is not numeric") from err
-        arr = np.array(parsed, dtype=float)
-    else:
-        try:
-            arr = np.array(value, dtype=float)
-        except (TypeError, ValueError) as err:
-            raise InputError(f"{what}: expected a list of [x, y, z] points, got {value!r}") from err
-        if arr.ndim != 2 or arr.shape[1] != 3:
-            raise InputError(f"{what}: expected a list of [x, y, z] points, got shape {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise InputError(f"{what}: coordinates must be finite")
-    return arr
-
-
 def load_object(
     source: str | os.PathLike[str],
     *,
@@ -207,9 +251,9 @@ def load_object(
 ) -> RigidObject:
     """Load a rigid object from a shipped name, an object TOML or a mesh file.
 
-    The object is the convex hull of the mesh. Its mass properties are those of the hull
-    with a uniform density: from ``mass`` if given, else from ``density``, else from the
-    description's mass or density, else 1000 kg/m^3.
+    The mass is ``mass`` if given, else follows from ``density``, else from the
+    description's mass or density, else from 1000 kg/m^3; the volume, COM and inertia are
+    the mesh's when it is a closed volume, else its convex hull's.
 
     Args:
         source: a shipped object name (``"box"``), an object TOML, or a mesh file
@@ -224,44 +268,29 @@ def load_object(
 
     Raises:
         MeshError: missing, unreadable, empty, non-finite or flat mesh.
-        InputError: scale, mass or density not positive and finite.
+        InputError: scale, mass or density out of range (see :mod:`handpose.inputs`).
         UnknownName: no shipped object has that name.
 
     Warns:
-        HandposeWarning: the input was not convex or not watertight (its hull is used), or
-            its size suggests a wrong scale.
+        HandposeWarning: the input is not convex or not a closed volume, or its size
+            suggests a wrong scale.
     """
     name, mesh_path, desc = _resolve_source(source)
-    if mass is not None and density is not None:
-        raise InputError("give either mass or density, not both")
-    if scale is None:
-        scale = desc.get("scale", 1.0)
-    scale = positive_number("scale", scale)
-    if mass is not None:
-        mass_v, mass_source = positive_number("mass", mass), "mass"
-    elif density is not None:
-        mass_v, mass_source = None, "density"
-        density = positive_number("density", density)
-    elif "mass" in desc:
-        mass_v, mass_source = positive_number("mass", desc["mass"]), "mass"
-    elif "density" in desc:
-        mass_v, mass_source = None, "density"
-        density = positive_number("density", desc["density"])
-    else:
-        mass_v, mass_source, density = None, "default density", DEFAULT_DENSITY
-
-    raw = _read_mesh(mesh_path)
+    rule = mass_rule(mass, density, desc)
+    scale_v = check_scale(desc.get("scale", 1.0) if scale is None else scale)
     contacts = desc.get("contacts")
+    default_contacts = None if contacts is None else parse_points(contacts, f"contacts of '{name}'")
+    raw = _read_mesh(mesh_path)
     return _build(
         raw,
         name=name,
         source=str(mesh_path),
-        scale=scale,
-        mass=mass_v,
-        density=density,
-        mass_source=mass_source,
+        scale=scale_v,
+        rule_mass=rule.mass,
+        rule_density=rule.density,
+        mass_source=rule.source,
         description=str(desc.get("description", "")),
-        default_contacts=None if contacts is None else parse_points(contacts, f"contacts of '{name}'"),
+        default_contacts=default_contacts,
     )
 
 
@@ -277,26 +306,19 @@ def object_from_mesh(
 
     Raises:
         MeshError: empty, non-finite or flat mesh.
-        InputError: scale, mass or density not positive and finite, or both given.
+        InputError: scale, mass or density out of range, or both mass and density given.
     """
-    if mass is not None and density is not None:
-        raise InputError("give either mass or density, not both")
-    if mass is not None:
-        mass_v, mass_source, dens = positive_number("mass", mass), "mass", None
-    elif density is not None:
-        mass_v, mass_source, dens = None, "density", positive_number("density", density)
-    else:
-        mass_v, mass_source, dens = None, "default density", DEFAULT_DENSITY
+    rule = mass_rule(mass, density)
     if len(getattr(mesh, "faces", ())) == 0:
         raise MeshError(f"mesh '{name}' holds no triangles")
     return _build(
         mesh,
         name=name,
         source=f"(in memory: {name})",
-        scale=positive_number("scale", scale),
-        mass=mass_v,
-        density=dens,
-        mass_source=mass_source,
+        scale=check_scale(scale),
+        rule_mass=rule.mass,
+        rule_density=rule.density,
+        mass_source=rule.source,
     )
 
 
@@ -306,28 +328,31 @@ def _build(
     name: str,
     source: str,
     scale: float,
-    mass: float | None,
-    density: float | None,
+    rule_mass: float | None,
+    rule_density: float | None,
     mass_source: str,
     description: str = "",
     default_contacts: np.ndarray | None = None,
 ) -> RigidObject:
     """Hull, checks, warnings and mass properties of a raw (unprocessed) mesh."""
-    mesh, hull, convex, watertight = _solid(raw, scale, source)
-    problems = []
-    if not watertight:
-        problems.append("not watertight")
-    elif not convex:
-        problems.append("not convex")
-    if problems:
-        ratio = hull.volume / mesh.volume if watertight and mesh.volume > 0 else float("nan")
-        extra = f" (hull volume {ratio:.3g} x the mesh's)" if math.isfinite(ratio) else ""
+    solid = _solid(raw, scale, source)
+    label = Path(source).name
+    if not solid.closed:
+        why = "not watertight" if not solid.watertight else "inconsistently wound"
         warnings.warn(
-            f"mesh '{Path(source).name}' is {' and '.join(problems)}: its convex hull is used{extra}",
+            f"mesh '{label}' is not a closed volume ({why}): its convex hull's volume, COM and "
+            "inertia are used",
             HandposeWarning,
             stacklevel=3,
         )
-    size = float(np.ptp(np.asarray(hull.vertices), axis=0).max())
+    elif not solid.convex:
+        warnings.warn(
+            f"mesh '{label}' is not convex (its convex hull is {solid.hull_ratio:.3g} x its volume): "
+            "the fingers touch the hull; the mass properties are the mesh's own",
+            HandposeWarning,
+            stacklevel=3,
+        )
+    size = float(np.ptp(np.asarray(solid.hull.vertices), axis=0).max())
     if size < tol.size_warn_small or size > tol.size_warn_large:
         warnings.warn(
             f"object '{name}' is {size:.4g} m across after scale {scale:g}: is the scale right? "
@@ -335,32 +360,46 @@ def _build(
             HandposeWarning,
             stacklevel=3,
         )
-    volume = float(hull.volume)
-    mass_v = float(density) * volume if mass is None else float(mass)
+    body = solid.mesh if solid.closed else solid.hull
+    volume = float(body.volume)
+    if rule_mass is None:
+        mass_v = check_mass_from_density(float(rule_density), volume, name)
+    else:
+        mass_v = float(rule_mass)
     density_v = mass_v / volume
-    # trimesh's mass properties are exact for a closed triangle mesh (divergence theorem)
-    hull.density = density_v
-    com = np.asarray(hull.center_mass, dtype=float)
-    inertia = np.asarray(hull.moment_inertia, dtype=float)  # about the COM, mesh axes
-    inertia = 0.5 * (inertia + inertia.T)
+    body.density = density_v  # trimesh's mass properties are exact for a closed mesh
+    com = np.asarray(body.center_mass, dtype=float)
+    inertia = np.asarray(body.moment_inertia, dtype=float)  # about the COM, mesh axes
     return RigidObject(
         name=name,
         source=source,
         scale=scale,
-        mesh=mesh,
-        hull=hull,
+        mesh=solid.mesh,
+        hull=solid.hull,
         mass=mass_v,
         density=density_v,
         mass_source=mass_source,
+        mass_from="mesh" if solid.closed else "hull",
         volume=volume,
         com=readonly(com),
-        inertia=readonly(inertia),
-        convex=convex,
-        watertight=watertight,
+        inertia=readonly(0.5 * (inertia + inertia.T)),
+        convex=solid.convex,
+        watertight=solid.watertight,
         size=size,
         description=description,
         default_contacts=None if default_contacts is None else readonly(default_contacts),
     )
+
+
+def check_mass_from_density(density: float, volume: float, name: str) -> float:
+    """The mass a density gives, refused when outside the accepted mass range."""
+    mass = density * volume
+    if not MASS[0] <= mass <= MASS[1]:
+        raise InputError(
+            f"object '{name}': its volume {volume:.3g} m^3 at {density:g} kg/m^3 gives {mass:.3g} kg, "
+            f"outside the accepted {MASS[0]:g} to {MASS[1]:g} kg: check the scale, or give its mass"
+        )
+    return check_mass(mass)
 
 
 def shipped_objects() -> list[str]:

@@ -15,7 +15,8 @@ from .contacts import ContactSet, project_contacts
 from .exceptions import ContactError, InputError
 from .grasp import Grasp, build_grasp
 from .objects import RigidObject, load_object
-from .posture import PostureResult, check_gravity, evaluate_posture, optimal_posture
+from .inputs import check_gravity
+from .posture import PostureResult, evaluate_posture, optimal_posture
 from .scene import Scene
 
 
@@ -58,7 +59,7 @@ class Solution:
         return None
 
     def to_dict(self) -> dict[str, Any]:
-        """Return the result as the JSON document of schema 1 (see the README)."""
+        """Return the result as the JSON document of schema 2 (see the README)."""
         from .report import to_dict
 
         return to_dict(self)
@@ -113,7 +114,7 @@ def solve(scene: Scene) -> Solution:
         from .ik import solve_hand
 
         t = time.perf_counter()
-        hand = solve_hand(load_hand(hand_spec), obj.hull, contacts, posture.rotation, obj.com)
+        hand = solve_hand(load_hand(hand_spec), obj, contacts, posture.object_pose)
         timings["hand"] = time.perf_counter() - t
     return Solution(scene, obj, contacts, grasp, posture, hand, timings)
 
@@ -123,7 +124,7 @@ def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
     if scene.mu is not None:
         from .friction import friction_result
 
-        return friction_result(grasp, scene.mu, g, given)
+        return friction_result(grasp, scene.mu, g, given, margin=scene.margin, min_normal=scene.min_normal)
     if given is not None:
         return evaluate_posture(grasp, given[0], given[1], g)
     return optimal_posture(grasp, g, method=scene.method)

@@ -1,4 +1,4 @@
-"""The posture map: the cost V over every gravity direction, as a PNG (matplotlib).
+"""The posture map: the cost V over every gravity direction, as PNG, PDF or SVG (matplotlib).
 
 The map is drawn over the paper's angles of the push direction u = -gravity
 (theta across, phi down from the mesh's +Z), so the paper's examples read directly: eq. (21)
@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -31,23 +32,27 @@ class PostureMap:
     Attributes:
         theta: (T,) azimuths of u [rad], -pi .. pi.
         phi: (P,) polar angles of u from the mesh's +Z [rad], 0 .. pi.
-        cost: (P, T) V [N^2]; NaN where no force distribution holds the object.
+        cost: (P, T) V [N^2], a masked array: masked where no force distribution holds.
         model: ``frictionless`` or ``friction``.
-        optimum: (phi, theta) of the solution's posture [rad].
-        paper: (phi, theta) of the paper's optimum [rad] (for the friction model; else the
-            same as ``optimum`` when it is the optimal frictionless posture).
+        optimum: (phi, theta) of the solution's posture [rad], or None when none holds.
+        paper: (phi, theta) of the paper's optimum [rad] (the one nearer the optimum).
+        paper_opposite: (phi, theta) of the other, equally good centroid-aligned posture
+            of the frictionless model (V(u) = V(-u)).
     """
 
     theta: np.ndarray
     phi: np.ndarray
-    cost: np.ndarray
+    cost: np.ma.MaskedArray
     model: str
-    optimum: tuple[float, float]
+    optimum: tuple[float, float] | None
     paper: tuple[float, float]
+    paper_opposite: tuple[float, float]
 
-    def minimum(self) -> tuple[float, float, float]:
-        """(V, phi, theta) of the grid's smallest cost."""
-        k = int(np.nanargmin(self.cost))
+    def minimum(self) -> tuple[float, float, float] | None:
+        """(V, phi, theta) of the grid's smallest cost, or None when nothing holds."""
+        if self.cost.count() == 0:
+            return None
+        k = int(np.ma.argmin(self.cost))
         i, j = np.unravel_index(k, self.cost.shape)
         return float(self.cost[i, j]), float(self.phi[i]), float(self.theta[j])
 
@@ -69,32 +74,42 @@ def posture_map(sol: Solution, n_theta: int | None = None, n_phi: int | None = N
     phi = np.linspace(0.0, math.pi, n_phi)
     U = _directions(phi, theta)
     if friction:
-        from .friction import SWEEP_TOL, FrictionModel
+        from .friction import FrictionModel
 
-        model = FrictionModel(grasp, post.friction.mu, post.gravity)
-        feasible, cost, _ = model.solve_many(U, SWEEP_TOL)
-        cost = np.where(feasible, cost, np.nan)
-        paper = angles_of(post.friction.frictionless_direction)
+        fr = post.friction
+        model = FrictionModel(grasp, fr.mu, post.gravity, margin=fr.margin, min_normal=fr.min_normal)
+        cost = model.solve_many(U).cost
+        paper_u = np.asarray(fr.frictionless_direction)
     else:
         Q = grasp.cost_matrix(post.gravity)
-        cost = np.einsum("bi,ij,bj->b", U, Q, U)
-        paper = angles_of(closed_form_direction(grasp)[0])
+        cost = np.ma.masked_array(np.einsum("bi,ij,bj->b", U, Q, U))
+        paper_u = closed_form_direction(grasp)[0]
+    optimum = None if post.phi is None or post.theta is None else (float(post.phi), float(post.theta))
     return PostureMap(
         theta=theta,
         phi=phi,
         cost=cost.reshape(n_phi, n_theta),
         model="friction" if friction else "frictionless",
-        optimum=(float(post.phi), float(post.theta)),
-        paper=paper,
+        optimum=optimum,
+        paper=angles_of(paper_u),
+        paper_opposite=angles_of(-paper_u),
     )
 
 
 def plot_posture_map(sol: Solution, path: str) -> PostureMap:
-    """Draw the posture map of a solution into a PNG file (written atomically).
+    """Draw the posture map of a solution into a PNG, PDF or SVG file (by its extension).
+
+    The file is written atomically.
 
     Raises:
-        InputError: matplotlib is not installed (``pip install handpose[plot]``).
+        InputError: matplotlib is not installed (``pip install 'handpose[plot]'``), or the
+            extension is not .png, .pdf or .svg.
     """
+    fmt = Path(path).suffix.lower().lstrip(".")
+    if fmt not in FORMATS:
+        raise InputError(
+            f"the posture map is written as {', '.join(FORMATS)} by the file's extension: '{path}'"
+        )
     try:
         import matplotlib
 
@@ -107,7 +122,7 @@ def plot_posture_map(sol: Solution, path: str) -> PostureMap:
     deg = 180.0 / math.pi
     fig, ax = plt.subplots(figsize=(9.0, 5.0), dpi=110)
     cmap = plt.get_cmap("viridis").with_extremes(bad="#b0b0b0")
-    values = np.ma.masked_invalid(pm.cost)
+    values = pm.cost
     norm = None
     if values.count() and values.max() > 20 * values.min() > 0:  # near the cones' edges V soars
         from matplotlib.colors import LogNorm
@@ -121,11 +136,19 @@ def plot_posture_map(sol: Solution, path: str) -> PostureMap:
     ax.set_ylim(180, 0)
     ax.set_xticks(range(-180, 181, 45))
     ax.set_yticks(range(0, 181, 30))
-    opt_phi, opt_theta = pm.optimum
-    ax.plot(opt_theta * deg, opt_phi * deg, marker="*", ms=16, mec="k", mfc="w", ls="", label="optimum")
-    ax.plot(
-        0.0, 0.0, marker="s", ms=9, mec="k", mfc="#e4572e", ls="", clip_on=False, label="as loaded (u = +Z)"
-    )
+    marks = dict(ls="", clip_on=False, zorder=5)  # markers on the map's edges stay whole
+    if pm.optimum is not None:
+        ax.plot(
+            pm.optimum[1] * deg,
+            pm.optimum[0] * deg,
+            marker="*",
+            ms=16,
+            mec="k",
+            mfc="w",
+            label="optimum",
+            **marks,
+        )
+    ax.plot(0.0, 0.0, marker="s", ms=9, mec="k", mfc="#e4572e", label="as loaded (u = +Z)", **marks)
     if pm.model == "friction":
         ax.plot(
             pm.paper[1] * deg,
@@ -134,12 +157,22 @@ def plot_posture_map(sol: Solution, path: str) -> PostureMap:
             ms=9,
             mec="k",
             mfc="#2e86ab",
-            ls="",
             label="paper's optimum (frictionless)",
+            **marks,
         )
-        masked = np.isnan(pm.cost).any()
-        if masked:
+        if np.ma.getmaskarray(pm.cost).any():
             ax.plot([], [], marker="s", ms=9, mfc="#b0b0b0", mec="none", ls="", label="cannot hold")
+    else:
+        ax.plot(
+            pm.paper_opposite[1] * deg,
+            pm.paper_opposite[0] * deg,
+            marker="*",
+            ms=14,
+            mec="k",
+            mfc="none",
+            label="equally good (u and -u)",
+            **marks,
+        )
     ax.legend(loc="lower right", fontsize=8, framealpha=0.85)
     post = sol.posture
     model = (
@@ -147,12 +180,20 @@ def plot_posture_map(sol: Solution, path: str) -> PostureMap:
         if post.friction is not None
         else "push or pull (Ito et al. 2009)"
     )
-    result = f"optimum V = {post.cost:.4g} N$^2$" if post.feasible else "no posture can hold"
-    head = f"{sol.scene.title or sol.object.name}: {len(sol.contacts)} contacts, {model}"
-    ax.set_title(f"{head}\nV over gravity directions; {result}", fontsize=10)
+    result = (
+        f"optimum V = {post.cost:.4g} N$^2$"
+        if post.feasible and post.cost is not None
+        else "no posture can hold"
+    )
+    ax.set_title(
+        f"{sol.scene.title or sol.object.name}: {len(sol.contacts)} contacts, {model}; {result}", fontsize=10
+    )
     fig.tight_layout()
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    fig.savefig(buf, format=fmt)
     plt.close(fig)
     write_atomic(path, buf.getvalue())
     return pm
+
+
+FORMATS = ("png", "pdf", "svg")

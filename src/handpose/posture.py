@@ -18,17 +18,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._util import positive_number, readonly
+from ._util import readonly, require_finite
 from .exceptions import InputError
-from .grasp import Grasp, rotation_between
+from .grasp import Grasp, rotation_between, rotational_stiffness_matrix
+from .inputs import DEFAULT_GRAVITY, check_angles, check_gravity
 from .tolerances import tol
 
+if TYPE_CHECKING:  # pragma: no cover
+    from .friction import FrictionDetails
+
 UP = np.array([0.0, 0.0, 1.0])
-STANDARD_GRAVITY = 9.81  # [m/s^2]
+NUMERIC_GTOL = 1e-13  # BFGS gradient tolerance of the numeric cross-check (V scaled to ~1)
 
 
 def direction_from_angles(phi: float, theta: float) -> np.ndarray:
@@ -39,13 +43,13 @@ def direction_from_angles(phi: float, theta: float) -> np.ndarray:
 def angles_of(u: np.ndarray) -> tuple[float, float]:
     """Return (phi, theta) of a push direction: phi in [0, pi], theta in (-pi, pi].
 
-    theta is 0 when u is parallel to Z (it is undefined there).
+    theta is the azimuth however close u is to the Z axis (0 only exactly on it, where it
+    is undefined), so the angles always give u back.
     """
     u = np.asarray(u, dtype=float)
     u = u / np.linalg.norm(u)
-    rho = math.hypot(u[0], u[1])
-    phi = math.atan2(rho, u[2])
-    theta = math.atan2(u[1], u[0]) if rho > tol.vertical else 0.0
+    phi = math.atan2(math.hypot(u[0], u[1]), u[2])
+    theta = math.atan2(u[1], u[0])
     if theta == -math.pi:
         theta = math.pi
     return phi, theta
@@ -60,62 +64,6 @@ def rotation_to_world(u: np.ndarray) -> np.ndarray:
     return rotation_between(u / np.linalg.norm(u), UP)
 
 
-def object_pose(rotation: np.ndarray, com: np.ndarray) -> np.ndarray:
-    """Return the (4, 4) world <- mesh placement: the posture's rotation, COM at the origin."""
-    R = np.asarray(rotation, dtype=float)
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = -R @ np.asarray(com, dtype=float)
-    return T
-
-
-def check_gravity(g: Any) -> float:
-    """Return g as a float, refusing non-positive or non-finite values."""
-    return positive_number("gravity", g, "m/s^2")
-
-
-def check_angles(phi: float, theta: float) -> tuple[float, float]:
-    """Check the paper's angles [rad]: phi in [0, pi], theta in [-pi, pi].
-
-    Raises:
-        InputError: an angle is not finite or outside its range.
-    """
-    phi, theta = float(phi), float(theta)
-    eps = 1e-12
-    if not (math.isfinite(phi) and -eps <= phi <= math.pi + eps):
-        raise InputError(f"posture phi must be in [0, 180] degrees, got {math.degrees(phi):.6g}")
-    if not (math.isfinite(theta) and -math.pi - eps <= theta <= math.pi + eps):
-        raise InputError(f"posture theta must be in [-180, 180] degrees, got {math.degrees(theta):.6g}")
-    return min(max(phi, 0.0), math.pi), theta
-
-
-@dataclass(frozen=True)
-class FrictionDetails:
-    """What the friction model adds to a posture (see :mod:`handpose.friction`).
-
-    Attributes:
-        mu: (n,) friction coefficients.
-        frictionless_cost: the paper's optimum (Mg)^2 / n [N^2].
-        frictionless_direction: (3,) the paper's optimal push direction: of the two
-            centroid-aligned ones (V(u) = V(-u)), the one nearer this posture.
-        angle_to_frictionless: angle between this posture's u and that direction [rad]
-            (None when not feasible).
-        feasible_fraction: share of all gravity directions where the grasp can hold.
-        normal_forces: (n,) normal force of each contact [N] (pushes are positive).
-        friction_usage: (n,) ``|f_t| / (mu f_n)`` of each contact (0 when f_n = 0).
-        reason: why no posture is feasible, or None.
-    """
-
-    mu: np.ndarray
-    frictionless_cost: float
-    frictionless_direction: np.ndarray
-    angle_to_frictionless: float | None
-    feasible_fraction: float
-    normal_forces: np.ndarray
-    friction_usage: np.ndarray
-    reason: str | None = None
-
-
 @dataclass(frozen=True)
 class PostureResult:
     """A posture of the grasped object and the contact forces holding it there.
@@ -123,19 +71,22 @@ class PostureResult:
     Attributes:
         mode: ``"optimal"`` or ``"given"``.
         model: ``"frictionless"`` (the paper's) or ``"friction"``.
-        method: how it was found: ``"closed_form"``, ``"numeric"`` or ``"given"``.
+        method: how it was found: ``"closed_form"``, ``"numeric"``, ``"global"`` or ``"given"``.
         feasible: whether a force distribution holds the object there.
         gravity: gravity magnitude [m/s^2].
-        gravity_direction: (3,) unit gravity direction in the mesh frame (= -u).
-        phi: paper angle of u [rad], in [0, pi].
-        theta: paper azimuth of u [rad], in (-pi, pi].
-        rotation: (3, 3) mesh -> world, ``rotation @ gravity_direction = (0, 0, -1)``.
+        gravity_direction: (3,) unit gravity direction in the mesh frame (= -u), or None
+            when no posture was found (an infeasible optimum).
+        phi: paper angle of u [rad], in [0, pi] (None with gravity_direction).
+        theta: paper azimuth of u [rad], in (-pi, pi] (None with gravity_direction).
+        rotation: (3, 3) mesh -> world, ``rotation @ gravity_direction = (0, 0, -1)``
+            (None with gravity_direction).
         cost: V = ||F||^2 of the forces [N^2], or None when not feasible.
         cost_as_loaded: the same model's V with gravity along the mesh's -Z [N^2], or None
             when that posture is not feasible.
-        forces: (n, 3) force each contact applies to the object, mesh axes [N] (NaN when
-            not feasible).
-        contact_forces: (n, 3) the same in the contact frames (Z = outward normal) [N].
+        forces: (n, 3) force each contact applies to the object, mesh axes [N], or None
+            when not feasible.
+        contact_forces: (n, 3) the same in the contact frames (Z = outward normal) [N], or
+            None.
         note: a remark for the user (e.g. every posture is optimal), or None.
         friction: the friction model's extra results, or None.
         grasp: the grasp this posture belongs to.
@@ -146,27 +97,68 @@ class PostureResult:
     method: str
     feasible: bool
     gravity: float
-    gravity_direction: np.ndarray
-    phi: float
-    theta: float
-    rotation: np.ndarray
+    gravity_direction: np.ndarray | None
+    phi: float | None
+    theta: float | None
+    rotation: np.ndarray | None
     cost: float | None
     cost_as_loaded: float | None
-    forces: np.ndarray
-    contact_forces: np.ndarray
+    forces: np.ndarray | None
+    contact_forces: np.ndarray | None
     note: str | None = None
     friction: FrictionDetails | None = None
     grasp: Grasp | None = field(default=None, repr=False, compare=False)
 
+    def __post_init__(self) -> None:
+        require_finite(
+            "posture",
+            gravity_direction=self.gravity_direction,
+            phi=self.phi,
+            theta=self.theta,
+            rotation=self.rotation,
+            cost=self.cost,
+            cost_as_loaded=self.cost_as_loaded,
+            forces=self.forces,
+            contact_forces=self.contact_forces,
+        )
+
     @property
-    def push_direction(self) -> np.ndarray:
+    def push_direction(self) -> np.ndarray | None:
         """(3,) u = -gravity_direction, the direction the contacts push the object."""
-        return -self.gravity_direction
+        return None if self.gravity_direction is None else -self.gravity_direction
+
+    @property
+    def object_pose(self) -> np.ndarray | None:
+        """(4, 4) world <- mesh placement at this posture: its rotation, the COM at the origin."""
+        if self.rotation is None or self.grasp is None:
+            return None
+        R = np.asarray(self.rotation)
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = -R @ np.asarray(self.grasp.object.com)
+        return T
+
+    @property
+    def rotational_stiffness(self) -> float | None:
+        """Smallest eigenvalue of the rotation stiffness under the planned forces [N m/rad].
+
+        Negative when the planned forces alone, held fixed, would tip the object; 0 for a
+        free turn (the paper's vertical forces leave the turn about the vertical free). See
+        :func:`handpose.grasp.rotational_stiffness_matrix`. None when no forces hold.
+        """
+        if self.forces is None or self.grasp is None:
+            return None
+        points = np.asarray(self.grasp.contacts.positions)
+        com = np.asarray(self.grasp.object.com)
+        K = rotational_stiffness_matrix(points, com, self.forces)
+        smallest = float(np.linalg.eigvalsh(K)[0])
+        scale = float(np.abs(self.forces).sum() * np.linalg.norm(points - com, axis=1).max())
+        return 0.0 if abs(smallest) <= tol.cone_solve * scale else smallest
 
     def residual(self) -> float:
         """Return the force/torque imbalance of the forces against gravity [N, N m]."""
-        if self.grasp is None:
-            raise InputError("this result carries no grasp to check against")
+        if self.grasp is None or self.forces is None or self.push_direction is None:
+            raise InputError("this result carries no forces and grasp to check against")
         return self.grasp.residual(self.forces, self.push_direction, self.gravity)
 
 
@@ -210,7 +202,7 @@ def closed_form_direction(grasp: Grasp) -> tuple[np.ndarray, str | None]:
     return d / nd, None
 
 
-def numeric_direction(grasp: Grasp, g: float = STANDARD_GRAVITY) -> np.ndarray:
+def numeric_direction(grasp: Grasp, g: float = DEFAULT_GRAVITY) -> np.ndarray:
     """Return the push direction minimizing V found numerically over (phi, theta).
 
     Independent of the theorem: a grid over the sphere, then BFGS with the exact gradient
@@ -235,7 +227,7 @@ def numeric_direction(grasp: Grasp, g: float = STANDARD_GRAVITY) -> np.ndarray:
     starts = sorted((f(np.array([p, t]))[0], p, t) for p in phis for t in thetas)[:4]
     best = None
     for _, p, t in starts:
-        res = minimize(f, np.array([p, t]), jac=True, method="BFGS", options={"gtol": 1e-13})
+        res = minimize(f, np.array([p, t]), jac=True, method="BFGS", options={"gtol": NUMERIC_GTOL})
         if best is None or res.fun < best.fun:
             best = res
     u = direction_from_angles(*best.x)
@@ -245,7 +237,7 @@ def numeric_direction(grasp: Grasp, g: float = STANDARD_GRAVITY) -> np.ndarray:
     return u / np.linalg.norm(u)
 
 
-def optimal_posture(grasp: Grasp, g: float = STANDARD_GRAVITY, method: str = "closed_form") -> PostureResult:
+def optimal_posture(grasp: Grasp, g: float = DEFAULT_GRAVITY, method: str = "closed_form") -> PostureResult:
     """Return the posture minimizing ||F||^2 for contacts that push or pull (the paper).
 
     Args:
@@ -269,7 +261,7 @@ def optimal_posture(grasp: Grasp, g: float = STANDARD_GRAVITY, method: str = "cl
     return frictionless_result(grasp, u, g, mode="optimal", method=method, note=note)
 
 
-def evaluate_posture(grasp: Grasp, phi: float, theta: float, g: float = STANDARD_GRAVITY) -> PostureResult:
+def evaluate_posture(grasp: Grasp, phi: float, theta: float, g: float = DEFAULT_GRAVITY) -> PostureResult:
     """Return the minimum-norm forces and cost with the object held at (phi, theta) [rad].
 
     Raises:

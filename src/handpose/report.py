@@ -1,4 +1,4 @@
-"""Results as the JSON document (schema 1) and as a short readable summary."""
+"""Results as the JSON document (schema 2) and as a short readable summary."""
 
 from __future__ import annotations
 
@@ -9,11 +9,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._util import mu_text
+from .exceptions import NumericalError
 
 if TYPE_CHECKING:  # pragma: no cover
     from .pipeline import Solution
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: object.hull holds the hull's arrays; null angles when no posture
 UNITS = {"length": "m", "mass": "kg", "force": "N", "angle": "rad"}
 
 
@@ -25,21 +26,26 @@ def _opt(x: float | None) -> float | None:
     return None if x is None else float(x)
 
 
+def _opt_list(a: Any) -> Any:
+    return None if a is None else _list(a)
+
+
 def to_dict(sol: Solution) -> dict[str, Any]:
-    """Return the solution as the schema-1 JSON document (plain Python types)."""
+    """Return the solution as the schema-2 JSON document (plain Python types)."""
     from . import __version__
 
     obj, contacts, post = sol.object, sol.contacts, sol.posture
-    world = np.asarray(post.forces) @ np.asarray(post.rotation).T if post.feasible else None
+    feasible = post.feasible and post.forces is not None and post.rotation is not None
+    world = np.asarray(post.forces) @ np.asarray(post.rotation).T if feasible else None
     posture: dict[str, Any] = {
         "mode": post.mode,
         "model": post.model,
         "method": post.method,
         "feasible": bool(post.feasible),
-        "gravity_direction": _list(post.gravity_direction),
-        "phi": float(post.phi),
-        "theta": float(post.theta),
-        "rotation": _list(post.rotation),
+        "gravity_direction": _opt_list(post.gravity_direction),
+        "phi": _opt(post.phi),
+        "theta": _opt(post.theta),
+        "rotation": _opt_list(post.rotation),
         "cost": _opt(post.cost),
         "cost_as_loaded": _opt(post.cost_as_loaded),
         "contact_centroid": _list(contacts.centroid),
@@ -58,7 +64,7 @@ def to_dict(sol: Solution) -> dict[str, Any]:
             }
         )
     forces = []
-    for k in range(len(contacts) if post.feasible else 0):
+    for k in range(len(contacts) if feasible else 0):
         entry: dict[str, Any] = {
             "contact_frame": _list(post.contact_forces[k]),
             "object_frame": _list(post.forces[k]),
@@ -82,14 +88,17 @@ def to_dict(sol: Solution) -> dict[str, Any]:
             "mass": obj.mass,
             "density": obj.density,
             "mass_source": obj.mass_source,
+            "mass_from": obj.mass_from,
             "volume": obj.volume,
             "size": obj.size,
             "com": _list(obj.com),
             "inertia": _list(obj.inertia),
             "convex": obj.convex,
             "watertight": obj.watertight,
-            "hull_vertices": int(len(obj.hull.vertices)),
-            "hull_faces": int(len(obj.hull.faces)),
+            "hull": {
+                "vertices": _list(obj.hull.vertices),
+                "faces": np.asarray(obj.hull.faces, dtype=int).tolist(),
+            },
         },
         "contacts": [
             {
@@ -110,8 +119,15 @@ def to_dict(sol: Solution) -> dict[str, Any]:
 
 
 def to_json(sol: Solution) -> str:
-    """Return the schema-1 JSON text (no NaN or infinity: absent values are null)."""
-    return dumps(to_dict(sol)) + "\n"
+    """Return the schema-2 JSON text (no NaN or infinity: absent values are null).
+
+    Raises:
+        NumericalError: a value is not finite (a bug; the results refuse them already).
+    """
+    try:
+        return dumps(to_dict(sol)) + "\n"
+    except ValueError as err:  # json refuses NaN and infinity (allow_nan=False)
+        raise NumericalError(f"numerical failure: the JSON would hold a non-finite value ({err})") from err
 
 
 def dumps(value: Any, indent: int = 2, _level: int = 0) -> str:
@@ -158,11 +174,14 @@ def summary(sol: Solution) -> str:
     )
     how = "optimal" if post.mode == "optimal" else "given"
     method = post.method.replace("_", " ")
-    lines.append(
-        f"posture   {how} ({post.model}, {method}): phi {math.degrees(post.phi):.3f} deg, "
-        f"theta {math.degrees(post.theta):.3f} deg; gravity in the mesh frame "
-        f"{_vec(post.gravity_direction)}"
-    )
+    if post.gravity_direction is None or post.phi is None or post.theta is None:
+        lines.append(f"posture   none ({post.model}, {method}): no posture can hold the object")
+    else:
+        lines.append(
+            f"posture   {how} ({post.model}, {method}): phi {math.degrees(post.phi):.3f} deg, "
+            f"theta {math.degrees(post.theta):.3f} deg; gravity in the mesh frame "
+            f"{_vec(post.gravity_direction)}"
+        )
     if post.feasible and post.cost is not None:
         rel = (post.cost / post.cost_as_loaded - 1) * 100 if post.cost_as_loaded else float("nan")
         loaded = (
@@ -185,7 +204,7 @@ def summary(sol: Solution) -> str:
             lines.append(f"friction  mu {mu_text(fr.mu)}: no feasible posture")
     if post.note:
         lines.append(f"note      {post.note}")
-    if post.feasible:
+    if post.feasible and post.forces is not None and post.contact_forces is not None:
         lines.append(
             "forces [N] on the object   contact frame (X, Y, Z=normal)    mesh axes                    |f|"
         )

@@ -16,7 +16,6 @@ A scene holds the same keys as ``handpose solve``'s flags::
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -26,9 +25,8 @@ import numpy as np
 
 from ._io import read_toml
 from .exceptions import InputError
-from .objects import parse_points
-
-DEFAULT_GRAVITY = 9.81  # [m/s^2]
+from .inputs import DEFAULT_GRAVITY, parse_mu, parse_points, parse_posture
+from .objects import MESH_SUFFIXES
 
 
 @dataclass(frozen=True)
@@ -47,6 +45,8 @@ class Scene:
         hand: hand name, or ``"none"``.
         mu: friction coefficient (a float or one per contact), or None for the paper's
             frictionless model.
+        margin: friction safety factor S >= 1 of the friction model (``|f_t| <= mu f_n / S``).
+        min_normal: smallest normal force of every contact in the friction model [N].
         method: ``"closed_form"`` or ``"numeric"`` (frictionless model).
         title: a name for the scene, for summaries and pages.
     """
@@ -60,6 +60,8 @@ class Scene:
     gravity: float = DEFAULT_GRAVITY
     hand: str = "none"
     mu: float | tuple[float, ...] | None = None
+    margin: float = 1.0
+    min_normal: float = 0.0
     method: str = "closed_form"
     title: str | None = None
 
@@ -81,43 +83,6 @@ class Scene:
 KEYS = tuple(f.name for f in fields(Scene))
 
 
-def parse_posture(value: Any) -> tuple[float, float]:
-    """Parse ``"PHI,THETA"`` or a 2-list [deg] into a tuple of finite floats."""
-    if isinstance(value, str):
-        parts = [p for p in value.replace(" ", ",").split(",") if p]
-    else:
-        parts = list(value) if isinstance(value, (list, tuple)) else [value]
-    if len(parts) != 2:
-        raise InputError(f"posture must be PHI,THETA in degrees, got {value!r}")
-    try:
-        phi, theta = float(parts[0]), float(parts[1])
-    except (TypeError, ValueError) as err:
-        raise InputError(f"posture must be PHI,THETA in degrees, got {value!r}") from err
-    if not (math.isfinite(phi) and math.isfinite(theta)):
-        raise InputError(f"posture angles must be finite, got {value!r}")
-    return phi, theta
-
-
-def parse_mu(value: Any) -> float | tuple[float, ...]:
-    """Parse a friction coefficient (or a list of them, or ``"0.5,0.8,0.5"``)."""
-    if isinstance(value, str):
-        parts = [p for p in value.replace(" ", ",").split(",") if p]
-        value = parts[0] if len(parts) == 1 else parts
-    items = value if isinstance(value, (list, tuple)) else [value]
-    out = []
-    for v in items:
-        try:
-            x = float(v)
-        except (TypeError, ValueError) as err:
-            raise InputError(f"mu must be a number or a list of numbers, got {value!r}") from err
-        if not math.isfinite(x) or x < 0:
-            raise InputError(f"mu must be finite and >= 0, got {v!r}")
-        out.append(x)
-    if not out:
-        raise InputError("mu: no value given")
-    return out[0] if not isinstance(value, (list, tuple)) else tuple(out)
-
-
 def _number(key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(f"scene key '{key}' must be a number, got {value!r}")
@@ -131,6 +96,8 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         InputError: unreadable file, invalid TOML, an unknown key or a malformed value.
     """
     p = Path(path)
+    if p.suffix.lower() in MESH_SUFFIXES:
+        raise InputError(f"'{p}' is a mesh, not a scene file: pass it as --object {p}")
     data = read_toml(p)
     unknown = sorted(set(data) - set(KEYS))
     if unknown:
@@ -143,7 +110,7 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         candidate = p.parent / obj
         looks_like_path = "/" in obj or os.sep in obj or Path(obj).suffix != ""
         values["object"] = str(candidate) if looks_like_path else obj
-    for key in ("scale", "mass", "density", "gravity"):
+    for key in ("scale", "mass", "density", "gravity", "margin", "min_normal"):
         if key in data:
             values[key] = _number(key, data[key])
     if "contacts" in data:

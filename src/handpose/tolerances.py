@@ -1,7 +1,8 @@
 """Numerical tolerances, kept in one place.
 
-Lengths are fractions of the object's size (the largest extent of its bounding box), so the
-same rules hold for a 2 cm die and a 30 cm bottle.
+Lengths are fractions of the object's size (the largest extent of its hull's bounding box),
+so the same rules hold for a 2 cm die and a 30 cm bottle; forces are fractions of the
+object's weight Mg. The few absolute ones say their unit.
 """
 
 from __future__ import annotations
@@ -27,9 +28,36 @@ class Tolerances:
             contact-frame azimuth is then undefined and set to 0).
         on_edge: barycentric weight below which a projected point counts as lying on a
             facet's edge or vertex.
+        off_surface: distance from the hull, as a fraction of the object size, above which
+            a requested point counts as outside it (its normal is then the direction from
+            the surface to the point).
+        merge: distance, as a fraction of the mesh's extent, below which two vertices are
+            one (trimesh merges at an absolute 1e-8 in the file's units otherwise).
+        degenerate_facet: area, as a fraction of size**2, below which a hull facet is
+            dropped as degenerate (two coincident or three collinear corners).
         flat: hull volume over size**3 below which the mesh counts as flat.
+        convex_volume: relative difference between a closed mesh's volume and its hull's
+            below which the mesh counts as convex.
+        air: distance from the mesh's real surface, as a fraction of the object size,
+            above which a contact placed on the hull of a non-convex mesh touches air.
         size_warn_small: object size [m] below which a scale mistake is suspected.
         size_warn_large: object size [m] above which a scale mistake is suspected.
+        angle: slack [rad] on the ranges of the posture angles (phi in [0, pi] ...).
+        rank: singular value, relative to the largest, below which a matrix direction
+            counts as null (rank decisions, pseudo-inverses).
+        cone_solve: relative accuracy of the exact cone programs (forces at a posture).
+        cone_sweep: relative accuracy of the posture sweep, which only ranks directions.
+        cone_margin: friction-cone margin (in units of Mg) above which a grasp counts as
+            strictly feasible.
+        mu_zero: friction coefficient below which a contact is frictionless: a cone that
+            narrow is a normal force to within the solvers' accuracy.
+        refine: relative decrease of V per step below which the posture refinement stops.
+        ik_position: [m] largest fingertip position error of a valid hand configuration.
+        ik_converged: [m] the IK's own stopping threshold on the fingertip error.
+        ik_stall: change of the pad / rest-posture error per IK step below which the
+            lower IK levels count as stalled.
+        joint_limit: [rad] distance from a joint limit below which the joint is at it.
+        pad: slack on the dome test of a fingertip contact (a cosine).
     """
 
     contact_distance: float = 0.10
@@ -38,9 +66,26 @@ class Tolerances:
     centroid_on_com: float = 1e-9
     vertical: float = 1e-12
     on_edge: float = 1e-9
+    off_surface: float = 1e-6
+    merge: float = 1e-9
+    degenerate_facet: float = 1e-14
     flat: float = 1e-9
+    convex_volume: float = 1e-6
+    air: float = 0.02
     size_warn_small: float = 0.005
     size_warn_large: float = 2.0
+    angle: float = 1e-12
+    rank: float = 1e-10
+    cone_solve: float = 1e-9
+    cone_sweep: float = 1e-6
+    cone_margin: float = 1e-9
+    mu_zero: float = 1e-6
+    refine: float = 1e-12
+    ik_position: float = 1e-4
+    ik_converged: float = 1e-7
+    ik_stall: float = 1e-4
+    joint_limit: float = 1e-12
+    pad: float = 1e-9
 
 
 tol = Tolerances()

@@ -209,16 +209,19 @@ def _pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def _arrow(vis: Any, tail: np.ndarray, vector: np.ndarray, radius: float, color: int) -> None:
-    """A shaft and a head from tail along vector (both in the world frame)."""
+    """A shaft and a head from tail along vector (both in the world frame).
+
+    An arrow shorter than its own radius is not drawn (a force of ~0 N).
+    """
     from meshcat.geometry import Cylinder, Mesh
 
     length = float(np.linalg.norm(vector))
-    if length < 1e-9:
+    if length < radius:
         return
     d = vector / length
     head = min(length * 0.35, 6 * radius)
     R = _align_y(d)
-    shaft = max(length - head, 1e-6)
+    shaft = max(length - head, 0.1 * radius)
     vis["shaft"].set_object(Mesh(Cylinder(shaft, radius), _material(color)))
     vis["shaft"].set_transform(_pose(R, tail + d * shaft / 2))
     vis["head"].set_object(Mesh(Cylinder(head, radiusTop=0.0, radiusBottom=2.2 * radius), _material(color)))
@@ -233,11 +236,12 @@ def build_scene(vis: Any, sol: Solution) -> SceneInfo:
     """
     from meshcat.geometry import Cylinder, Mesh, Sphere
 
-    from .posture import object_pose
-
     obj, contacts, post = sol.object, sol.contacts, sol.posture
     size = obj.size
-    To = sol.hand.object_pose if sol.hand is not None else object_pose(post.rotation, obj.com)
+    To = sol.hand.object_pose if sol.hand is not None else post.object_pose
+    if To is None:  # no posture holds: show the object as loaded, COM at the origin
+        To = np.eye(4)
+        To[:3, 3] = -np.asarray(obj.com)
     To = np.asarray(To)
     R, t = To[:3, :3], To[:3, 3]
     paths = []
@@ -253,27 +257,25 @@ def build_scene(vis: Any, sol: Solution) -> SceneInfo:
 
     # the hand at its configuration: each visual mesh, placed by forward kinematics
     if sol.hand is not None:
-        from .hand import load_hand
-
-        hand = load_hand(sol.hand.name)
-        data = hand.model.createData()
         import pinocchio as pin
 
+        hand = sol.hand.model
+        data = hand.model.createData()
         pin.forwardKinematics(hand.model, data, np.asarray(sol.hand.q))
         for g in hand.geometry:
-            pose = data.oMi[g.joint].homogeneous @ g.placement
-            put(f"hand/{g.name}", _mesh_geometry(g.vertices, g.faces), _material(COLORS["hand"]), pose)
+            mesh = _mesh_geometry(g.mesh.vertices, g.mesh.faces)
+            put(f"hand/{g.name}", mesh, _material(COLORS["hand"]), g.pose(data))
 
     # contacts and forces (world frame); arrows end at the contact they act on
     p_world = np.asarray(contacts.positions) @ R.T + t
     marker = 0.035 * size
-    forces = np.asarray(post.forces) @ R.T if post.feasible else np.zeros((len(contacts), 3))
+    forces = np.asarray(post.forces) @ R.T if post.forces is not None else np.zeros((len(contacts), 3))
     weight = obj.mass * post.gravity
-    largest = max(float(np.linalg.norm(forces, axis=1).max(initial=0.0)), weight, 1e-9)
+    largest = max(float(np.linalg.norm(forces, axis=1).max(initial=0.0)), weight)
     scale = 0.6 * size / largest  # [m/N]
     for k, p in enumerate(p_world):
         put(f"contacts/{k}", Sphere(marker * 0.6), _material(COLORS["contact"]), _pose(np.eye(3), p))
-        if post.feasible:
+        if post.forces is not None:
             v = forces[k] * scale
             _arrow(vis[f"forces/{k}"], p - v, v, 0.012 * size, COLORS["force"])
             paths.append(f"meshcat/forces/{k}")

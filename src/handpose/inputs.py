@@ -1,0 +1,236 @@
+"""What handpose accepts: the ranges of its inputs and the one function that checks each.
+
+Every number a user gives passes through here, from the CLI, a scene or object TOML, or
+the Python API, so a rule (mass or density, how mu is written, gravity's default) lives in
+one place. Outside its range a value is refused with an :class:`InputError` that names the
+range: handpose's solvers are exact inside these ranges, and a value outside them is
+almost always a unit mistake.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .exceptions import InputError
+from .tolerances import tol
+
+DEFAULT_GRAVITY = 9.81  # [m/s^2]
+DEFAULT_DENSITY = 1000.0  # [kg/m^3] water; used when neither mass nor density is known
+
+# accepted ranges, SI units (the README's "Accepted values" table)
+MASS = (1e-6, 1e6)  # [kg]: a milligram to a thousand tonnes
+DENSITY = (0.1, 1e5)  # [kg/m^3]: aerogel to heavier than osmium
+GRAVITY = (1e-3, 1e3)  # [m/s^2]
+SIZE = (1e-4, 1e3)  # [m]: object size (largest extent) after scaling
+MU = (0.0, 10.0)  # friction coefficient; below tol.mu_zero a contact is frictionless
+CONTACTS = (3, 64)  # number of contacts
+
+
+def _float(name: str, value: Any) -> float:
+    if isinstance(value, bool) or isinstance(value, (list, tuple, dict)):
+        raise InputError(f"{name} must be a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{name} must be a number, got {value!r}") from err
+
+
+def number(name: str, value: Any, bounds: tuple[float, float], unit: str = "") -> float:
+    """Return ``value`` as a float within ``bounds`` (both included).
+
+    Raises:
+        InputError: not a number (booleans are not numbers), not finite, or out of range;
+            the message names the range and the unit.
+    """
+    v = _float(name, value)
+    lo, hi = bounds
+    unit_text = f" {unit}" if unit else ""
+    if not math.isfinite(v):
+        raise InputError(f"{name} must be finite, got {value!r}")
+    if not lo <= v <= hi:
+        raise InputError(f"{name} must be in [{lo:g}, {hi:g}]{unit_text}, got {value!r}")
+    return v
+
+
+def positive(name: str, value: Any, unit: str = "") -> float:
+    """Return ``value`` as a positive finite float (a scale factor, say)."""
+    v = _float(name, value)
+    if not (math.isfinite(v) and v > 0.0):
+        unit_text = f" [{unit}]" if unit else ""
+        raise InputError(f"{name} must be positive and finite{unit_text}, got {value!r}")
+    return v
+
+
+def check_mass(value: Any) -> float:
+    """Return a mass [kg] within :data:`MASS`."""
+    return number("mass", value, MASS, "kg")
+
+
+def check_density(value: Any) -> float:
+    """Return a density [kg/m^3] within :data:`DENSITY`."""
+    return number("density", value, DENSITY, "kg/m^3")
+
+
+def check_gravity(value: Any) -> float:
+    """Return a gravity magnitude [m/s^2] within :data:`GRAVITY`."""
+    return number("gravity", value, GRAVITY, "m/s^2")
+
+
+def check_scale(value: Any) -> float:
+    """Return a mesh scale factor (mesh units -> metres): positive and finite."""
+    return positive("scale", value)
+
+
+@dataclass(frozen=True)
+class MassRule:
+    """How an object's mass is decided: a mass, else a density, else the default density.
+
+    Attributes:
+        mass: [kg], or None when the mass follows from the density.
+        density: [kg/m^3], or None when a mass is given.
+        source: ``"mass"``, ``"density"`` or ``"default density"``.
+    """
+
+    mass: float | None
+    density: float | None
+    source: str
+
+
+def mass_rule(mass: Any = None, density: Any = None, description: dict[str, Any] | None = None) -> MassRule:
+    """Decide the mass: the given mass or density, else the description's, else 1000 kg/m^3.
+
+    Raises:
+        InputError: both a mass and a density given at one level, or a value out of range.
+    """
+    desc = description or {}
+    for m, d, where in ((mass, density, ""), (desc.get("mass"), desc.get("density"), " in the description")):
+        if m is not None and d is not None:
+            raise InputError(f"give either mass or density{where}, not both")
+        if m is not None:
+            return MassRule(check_mass(m), None, "mass")
+        if d is not None:
+            return MassRule(None, check_density(d), "density")
+    return MassRule(None, DEFAULT_DENSITY, "default density")
+
+
+def parse_mu(value: Any) -> float | tuple[float, ...]:
+    """Parse a friction coefficient, a list of them, or the text ``"0.5"`` / ``"0.5,0.8,0.5"``.
+
+    Raises:
+        InputError: not numbers, or outside :data:`MU`.
+    """
+    if isinstance(value, str):
+        parts = [p for p in value.replace(" ", ",").split(",") if p]
+        if not parts:
+            raise InputError("mu: no value given")
+        value = parts[0] if len(parts) == 1 else parts
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        if not value:
+            raise InputError("mu: no value given")
+        return tuple(number("mu", v, MU) for v in value)
+    return number("mu", value, MU)
+
+
+def check_mu(value: Any, n: int) -> np.ndarray:
+    """Return per-contact friction coefficients (n,) from one value or one per contact.
+
+    Coefficients below ``tol.mu_zero`` are set to 0 (frictionless).
+
+    Raises:
+        InputError: malformed, out of range, or a list of the wrong length.
+    """
+    parsed = parse_mu(value)
+    arr = np.atleast_1d(np.asarray(parsed, dtype=float))
+    if arr.size == 1:
+        arr = np.full(n, float(arr[0]))
+    if arr.shape != (n,):
+        raise InputError(f"mu: give one value or one per contact ({n}), got {arr.size}")
+    return np.where(arr < tol.mu_zero, 0.0, arr)
+
+
+def parse_points(value: Any, what: str = "contacts") -> np.ndarray:
+    """Parse points from a TOML list, an array, or the text ``"x,y,z;x,y,z;..."`` into (n, 3).
+
+    Raises:
+        InputError: malformed, boolean or non-finite values.
+    """
+    if isinstance(value, str):
+        rows = [r for r in value.replace("\n", ";").split(";") if r.strip()]
+        if not rows:
+            raise InputError(f"{what}: no points given")
+        parsed = []
+        for k, row in enumerate(rows):
+            parts = [p for p in row.replace(" ", ",").split(",") if p]
+            if len(parts) != 3:
+                raise InputError(f"{what}: point {k + 1} '{row.strip()}' must have 3 coordinates x,y,z")
+            try:
+                parsed.append([float(p) for p in parts])
+            except ValueError as err:
+                raise InputError(f"{what}: point {k + 1} '{row.strip()}' is not numeric") from err
+        arr = np.array(parsed, dtype=float)
+    else:
+        if _holds_bool(value):
+            raise InputError(f"{what}: coordinates must be numbers, got {value!r}")
+        try:
+            arr = np.array(value, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"{what}: expected a list of [x, y, z] points, got {value!r}") from err
+        if arr.ndim != 2 or arr.shape[1] != 3:
+            raise InputError(f"{what}: expected a list of [x, y, z] points, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise InputError(f"{what}: coordinates must be finite")
+    return arr
+
+
+def _holds_bool(value: Any) -> bool:
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    if isinstance(value, np.ndarray):
+        return value.dtype == bool
+    if isinstance(value, (list, tuple)):
+        return any(_holds_bool(v) for v in value)
+    return False
+
+
+def check_contact_count(n: int) -> None:
+    """Refuse fewer than 3 or more than 64 contacts."""
+    lo, hi = CONTACTS
+    if n < lo:
+        raise InputError(f"a grasp needs at least {lo} contacts, got {n}")
+    if n > hi:
+        raise InputError(f"at most {hi} contacts are supported, got {n}")
+
+
+def parse_posture(value: Any) -> tuple[float, float]:
+    """Parse the paper's angles ``"PHI,THETA"`` or a 2-list [deg] into two finite floats."""
+    if isinstance(value, str):
+        parts: list[Any] = [p for p in value.replace(" ", ",").split(",") if p]
+    else:
+        parts = list(value) if isinstance(value, (list, tuple)) else [value]
+    if len(parts) != 2:
+        raise InputError(f"posture must be PHI,THETA in degrees, got {value!r}")
+    phi, theta = (_float("posture", p) for p in parts)
+    if not (math.isfinite(phi) and math.isfinite(theta)):
+        raise InputError(f"posture angles must be finite, got {value!r}")
+    return phi, theta
+
+
+def check_angles(phi: float, theta: float) -> tuple[float, float]:
+    """Check the paper's angles [rad]: phi in [0, pi], theta in [-pi, pi].
+
+    Raises:
+        InputError: an angle is not finite or outside its range.
+    """
+    phi, theta = float(phi), float(theta)
+    eps = tol.angle
+    if not (math.isfinite(phi) and -eps <= phi <= math.pi + eps):
+        raise InputError(f"posture phi must be in [0, 180] degrees, got {math.degrees(phi):.6g}")
+    if not (math.isfinite(theta) and -math.pi - eps <= theta <= math.pi + eps):
+        raise InputError(f"posture theta must be in [-180, 180] degrees, got {math.degrees(theta):.6g}")
+    return min(max(phi, 0.0), math.pi), theta
