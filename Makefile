@@ -10,13 +10,13 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 
-# demo needs the package and the plot extra; test needs the test extra too
+# demo needs the package and the plot and sim extras; test needs the test extra too
 $(VENV)/.demo: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e '.[plot]'
+	$(BIN)/python -m pip install -q -e '.[plot,sim]'
 	touch $@
 
 $(VENV)/.test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e '.[test,plot]'
+	$(BIN)/python -m pip install -q -e '.[test,plot,sim]'
 	touch $@
 
 # the demo scenes: each gives out/<scene>.json, .html (3-D page) and .png (posture map)
@@ -38,6 +38,7 @@ bench: $(VENV)/.test
 	$(BIN)/python bench/bench_hand.py
 	$(BIN)/python bench/bench_friction.py
 	$(BIN)/python bench/bench_view.py
+	$(BIN)/python bench/bench_check.py
 
 lint: $(VENV)/.test
 	$(BIN)/python -m pip install -q ruff

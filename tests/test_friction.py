@@ -359,3 +359,71 @@ def test_little_friction_with_many_contacts_never_fails(n):
                 assert (model.normal_forces(best.forces) >= -1e-8 * Mg).all()
             else:
                 assert best.reason
+
+
+class MarginReference(Reference):
+    """The reference with margins: |f_t| <= (mu / S) f_n and f_n >= FN, from the physics directly."""
+
+    def __init__(self, grasp, mu, margin, min_normal):
+        n = grasp.n
+        self.grasp = grasp
+        self.f = cp.Variable(3 * n)
+        self.w = cp.Parameter(6)
+        normals = np.asarray(grasp.contacts.normals)
+        cons = [np.asarray(grasp.L) @ self.f == self.w]
+        for i in range(n):
+            fi = self.f[3 * i : 3 * i + 3]
+            fn = -normals[i] @ fi
+            cons += [fn >= min_normal, cp.SOC(mu[i] / margin * fn, fi + fn * normals[i])]
+        self.problem = cp.Problem(cp.Minimize(cp.sum_squares(self.f)), cons)
+
+
+@pytest.mark.parametrize("margin, min_normal", [(1.5, 0.0), (1.0, 0.5), (2.0, 1.0)])
+def test_margins_hold_exactly_and_match_the_reference(margin, min_normal):
+    """With S and FN: |f_t| <= mu f_n / S and f_n >= FN in the returned forces, values as the reference's."""
+    rng = np.random.default_rng(int(10 * margin + min_normal))
+    checked = 0
+    for _ in range(8):
+        grasp = random_grasp(rng, 3)
+        mu = rng.uniform(0.4, 1.2, 3)
+        model = FrictionModel(grasp, mu, G, margin=margin, min_normal=min_normal)
+        ref = MarginReference(grasp, mu, margin, min_normal)
+        for u in fibonacci_sphere(16):
+            sol = model.solve(u)
+            ok, value = ref.solve(u)
+            if ok is None:
+                continue
+            assert sol.feasible == ok
+            if not ok:
+                continue
+            f = np.asarray(sol.forces)
+            Mg = grasp.weight(G)
+            fn = model.normal_forces(f)
+            assert (fn >= min_normal - 1e-9 * Mg).all()
+            assert (model.friction_usage(f) <= 1 / margin + 1e-7).all()
+            assert sol.cost == pytest.approx(value, rel=1e-6)
+            checked += 1
+    assert checked > 40
+
+
+def test_no_margin_and_no_squeeze_are_the_plain_model():
+    """S = 1 and FN = 0 give exactly the plain Coulomb answer (the defaults)."""
+    obj = load_object("egg")
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    plain = friction_result(grasp, 0.5, G)
+    explicit = friction_result(grasp, 0.5, G, margin=1.0, min_normal=0.0)
+    assert plain.cost == explicit.cost
+    np.testing.assert_array_equal(plain.forces, explicit.forces)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_the_global_optimum_with_margins_keeps_them(name):
+    """The optimal posture with S = 1.5, FN = 0.3 N: every contact keeps both, and a sweep does not beat it."""
+    obj = load_object(name)
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    res = friction_result(grasp, 0.5, G, margin=1.5, min_normal=0.3)
+    assert res.feasible and res.friction.margin == 1.5 and res.friction.min_normal == 0.3
+    assert (res.friction.normal_forces >= 0.3 - 1e-9).all()
+    assert (res.friction.friction_usage <= 1 / 1.5 + 1e-7).all()
+    model = FrictionModel(grasp, 0.5, G, margin=1.5, min_normal=0.3)
+    assert res.cost <= model.solve_many(fibonacci_sphere(5000)).cost.min() * (1 + 1e-3)

@@ -99,3 +99,78 @@ def test_torques_match_pinocchio_rnea_with_external_forces(held_box):
     ours = tm.torques(sol.posture.push_direction, G, sol.posture.forces)
     for k, name in enumerate(tm.joints):
         assert ours[k] == pytest.approx(tau[hand.idx_v[name]], abs=1e-9), name
+
+
+def _weak_hand(tmp_path, joint, limit):
+    """The right Allegro hand with one joint's torque limit lowered."""
+    from .conftest import ROOT
+
+    text = (ROOT / "robots" / "allegro_right.toml").read_text()
+    old = "torque = 0.7 "
+    assert old in text
+    names = [f"joint_{k}.0" for k in range(16)]
+    table = ", ".join(f'"{n}" = {limit if n == joint else 0.7}' for n in names)
+    path = tmp_path / "weak.toml"
+    path.write_text(text.replace(old, "torque = { " + table + " } "))
+    return path
+
+
+def test_torque_limits_move_the_posture_when_they_bind(tmp_path, held_box):
+    """A weak middle-finger joint: the torque-limited posture keeps it within its limit, at a higher cost.
+
+    The hand is turned rigidly with the object: the torques recomputed at the new placement
+    are the plan's, and the configuration checks still hold.
+    """
+    plain = {"mu": 0.5, "margin": 1.0, "min_normal": 0.0}  # the plain Coulomb model
+    free_sol = solve(Scene(object="box", hand="allegro_right", **plain))
+    free = free_sol.hand.torques["joint_5.0"]
+    hand = _weak_hand(tmp_path, "joint_5.0", round(0.7 * abs(free), 5))
+    limited = solve(Scene(object="box", hand=str(hand), **plain))
+    assert limited.realized and limited.hand.torque_ok and limited.posture.friction.torque_limited
+    assert abs(limited.hand.torques["joint_5.0"]) <= 0.7 * abs(free) * (1 + 1e-6)
+    assert limited.posture.cost >= free_sol.posture.cost * (1 - 1e-9)
+    tm = torque_map(limited.hand, limited.contacts)
+    tau = tm.torques(limited.posture.push_direction, G, limited.posture.forces)
+    np.testing.assert_allclose(tau, list(limited.hand.torques.values()), atol=1e-12)
+    unlimited = solve(Scene(object="box", hand=str(hand), torque_limits=False, **plain))
+    assert not unlimited.realized and "joint_5.0" in unlimited.reason and "over its" in unlimited.reason
+
+
+def test_a_grasp_over_the_limits_exits_3_with_the_reason(tmp_path):
+    """A 1.5 kg box needs more thumb torque than 0.7 N m at every posture: exit 3, the joint named."""
+    from .conftest import run_cli
+
+    out = tmp_path / "r.json"
+    r = run_cli(
+        "solve",
+        "--object",
+        "box",
+        "--mass",
+        "1.5",
+        "--mu",
+        "0.5",
+        "--hand",
+        "allegro_right",
+        "--json",
+        str(out),
+    )
+    assert r.returncode == 3, r.stderr
+    assert "over its 0.7 N m limit" in r.stderr and r.stderr.count("\n") == 1
+    import json
+
+    hand = json.loads(out.read_text())["hand"]
+    assert hand["torque_ok"] is False and hand["torque_limit"]["joint_14.0"] == 0.7
+    assert abs(hand["torques"]["joint_14.0"]) > 0.7
+
+
+def test_a_hand_description_without_torque_limits_is_refused(tmp_path):
+    """A hand TOML that lacks [limits] torque: a one-line error naming the key, exit 2."""
+    from .conftest import ROOT, run_cli
+
+    text = (ROOT / "robots" / "allegro_right.toml").read_text()
+    start = text.index("[limits]")
+    end = text.index("\n", text.index("torque =", start))
+    path = tmp_path / "no_limits.toml"
+    path.write_text(text[:start] + text[end:])
+    r = run_cli("solve", "--object", "box", "--hand", str(path))
+    assert r.returncode == 2 and r.stderr.startswith("error: ") and "'limits'" in r.stderr

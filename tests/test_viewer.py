@@ -80,11 +80,20 @@ def test_paper_page_has_no_hand_and_no_cones(pages):
     assert sum(p.startswith("/meshcat/contacts/") for p in paths) == 3
 
 
-def test_camera_frames_the_object(pages):
-    """The camera is a few object sizes from the COM (the world origin), not metres away."""
-    for _, info in pages.values():
-        distance = float(np.linalg.norm(info.camera))
-        assert 1.5 * info.size < distance < 4 * info.size
+def test_camera_frames_the_object_and_the_fingertips(pages):
+    """The camera looks at the centre of the object and fingertips from a few framed radii."""
+    for key, (path, info) in pages.items():
+        distance = float(np.linalg.norm(info.camera - info.target))
+        assert 2 * info.radius < distance < 4 * info.radius
+        assert 0.4 * info.size < info.radius < 1.5 * info.size  # the object, not the whole hand
+        assert np.linalg.norm(info.target) < info.size  # near the COM (the world origin)
+
+
+def test_page_has_toggles_for_the_hand_and_the_cones(pages):
+    """The legend holds checkboxes that show or hide the hand, the forces and the cones."""
+    page = pages["hand_friction"][0].read_text()
+    for part in ("hand", "forces", "cones"):
+        assert f'data-path="{part}"' in page
 
 
 def test_html_and_plot_from_the_cli(tmp_path):
@@ -237,3 +246,12 @@ def test_live_view_serves_and_stops_on_ctrl_c():
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=10)
+
+
+def test_a_solution_shows_itself_in_a_notebook():
+    """Solution._repr_html_ is the self-contained page in an iframe (Jupyter displays it)."""
+    import html
+
+    sol = solve(Scene(object="box"))
+    out = sol._repr_html_()
+    assert out.startswith("<iframe srcdoc=") and "MeshCat.Viewer" in html.unescape(out)

@@ -89,11 +89,31 @@ def _add_inputs(p: argparse.ArgumentParser) -> None:
         help="every contact pushes at least FN newtons: a squeeze (with --mu)",
     )
     p.add_argument(
+        "--torque-limits",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="with a hand and --mu: keep the joint torques within the hand's limits in the posture "
+        "search (default on)",
+    )
+    p.add_argument(
         "--hand",
         metavar="NAME|none",
         help="hand to realize the grasp, e.g. allegro_right (default none; see 'handpose hands')",
     )
     p.add_argument("--title", help="a name for the scene")
+
+
+def _add_outputs(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", metavar="PATH|-", help="write the JSON result ('-' for stdout)")
+    p.add_argument(
+        "--html", metavar="PATH|-", help="write the 3-D scene as a self-contained HTML page ('-' for stdout)"
+    )
+    p.add_argument(
+        "--plot",
+        metavar="PATH.png|.pdf|.svg",
+        help="write the posture map, format by the extension (needs matplotlib)",
+    )
+    p.add_argument("--quiet", action="store_true", help="print no summary")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -113,16 +133,20 @@ def build_parser() -> argparse.ArgumentParser:
         description="Optimal posture, contact forces and hand for a grasp.",
     )
     _add_inputs(solve)
-    solve.add_argument("--json", metavar="PATH|-", help="write the JSON result ('-' for stdout)")
+    _add_outputs(solve)
     solve.add_argument(
-        "--html", metavar="PATH|-", help="write the 3-D scene as a self-contained HTML page ('-' for stdout)"
+        "--check",
+        action="store_true",
+        help="simulate the grasp in MuJoCo (the 'sim' extra); exit 3 if it falls",
     )
-    solve.add_argument(
-        "--plot",
-        metavar="PATH.png|.pdf|.svg",
-        help="write the posture map, format by the extension (needs matplotlib)",
+
+    checker = sub.add_parser(
+        "check",
+        help="solve, then simulate the grasp in MuJoCo: does it hold?",
+        description="Solve, then simulate the grasp in MuJoCo (nominal and perturbed cases).",
     )
-    solve.add_argument("--quiet", action="store_true", help="print no summary")
+    _add_inputs(checker)
+    _add_outputs(checker)
 
     view = sub.add_parser(
         "view",
@@ -155,6 +179,7 @@ def _scene_from_args(args: argparse.Namespace) -> Any:
         mu=mu,
         margin=args.margin,
         min_normal=args.min_normal,
+        torque_limits=args.torque_limits,
         hand=args.hand,
         title=args.title,
     )
@@ -195,11 +220,32 @@ def _check_output(path: str | None, what: str) -> None:
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
-    from .pipeline import solve
+    from .pipeline import check, solve
 
     _check_outputs(args)
+    if args.check:
+        _require_sim()
     sol = solve(_scene_from_args(args))
+    if args.check and sol.realized:
+        sol = check(sol)
     return _write_outputs(sol, args)
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    args.check = True
+    return _cmd_solve(args)
+
+
+def _require_sim() -> None:
+    """Fail before solving when MuJoCo is missing (nothing gets written)."""
+    import importlib.util
+
+    from .exceptions import InputError
+
+    if importlib.util.find_spec("mujoco") is None:
+        raise InputError(
+            "the physics check needs MuJoCo, which is not installed: pip install 'handpose[sim]'"
+        )
 
 
 def _write_outputs(sol: Any, args: argparse.Namespace) -> int:
@@ -294,7 +340,13 @@ def main(argv: list[str] | None = None) -> int:
             "error: no command given; use one of solve, view, objects, hands (see 'handpose --help')\n"
         )
         return EXIT_INPUT
-    commands = {"solve": _cmd_solve, "view": _cmd_view, "objects": _cmd_objects, "hands": _cmd_hands}
+    commands = {
+        "solve": _cmd_solve,
+        "check": _cmd_check,
+        "view": _cmd_view,
+        "objects": _cmd_objects,
+        "hands": _cmd_hands,
+    }
     with warnings.catch_warnings():
         warnings.simplefilter("always")
         warnings.showwarning = _show_warning

@@ -247,10 +247,10 @@ def _warn_air(obj: RigidObject, positions: np.ndarray) -> None:
     far = np.flatnonzero(gaps > tol.air * obj.size)
     if len(far):
         which = ", ".join(str(i + 1) for i in far)
+        subject = f"contacts {which} lie" if len(far) > 1 else f"contact {which} lies"
         warnings.warn(
-            f"contact{'s' if len(far) > 1 else ''} {which} of '{obj.name}' lie{'' if len(far) > 1 else 's'} on "
-            f"its convex hull up to {gaps[far].max() * 1000:.3g} mm from the mesh's surface: a finger there "
-            "would touch air (over a concavity or a hole)",
+            f"{subject} on the convex hull of '{obj.name}' up to {gaps[far].max() * 1000:.3g} mm from the "
+            "mesh's surface: a finger there would touch air (over a concavity or a hole)",
             HandposeWarning,
             stacklevel=3,
         )

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -56,6 +56,9 @@ from .grasp import Grasp, internal_force_basis
 from .inputs import DEFAULT_GRAVITY, check_angles, check_gravity, check_mu, number
 from .posture import PostureResult, angles_of, closed_form_direction, direction_from_angles, rotation_to_world
 from .tolerances import tol
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .torques import TorqueMap
 
 SWEEP_DIRECTIONS = 800  # Fibonacci directions of the global sweep
 CAP_DIRECTIONS = 400  # extra directions in the feasible cap when it is small
@@ -76,6 +79,7 @@ class FrictionDetails:
         mu: (n,) friction coefficients.
         margin: the friction safety factor S the forces were planned with.
         min_normal: the smallest normal force each contact keeps [N].
+        torque_limited: whether the hand's joint torque limits were constraints.
         frictionless_cost: the paper's optimum (Mg)^2 / n [N^2].
         frictionless_direction: (3,) the paper's optimal push direction: of the two
             centroid-aligned ones (V(u) = V(-u)), the one nearer this posture.
@@ -91,6 +95,7 @@ class FrictionDetails:
     mu: np.ndarray
     margin: float
     min_normal: float
+    torque_limited: bool
     frictionless_cost: float
     frictionless_direction: np.ndarray
     angle_to_frictionless: float | None
@@ -174,6 +179,9 @@ class FrictionModel:
         g: gravity magnitude [m/s^2].
         margin: friction safety factor S >= 1: every contact keeps ``|f_t| <= mu f_n / S``.
         min_normal: every contact pushes at least this much [N].
+        torques: the joint torques of a hand holding the object, as a linear map
+            (:class:`handpose.torques.TorqueMap`): every joint then stays within its limit.
+            The hand is rigid with the object, so the map holds at every posture.
     """
 
     def __init__(
@@ -184,6 +192,7 @@ class FrictionModel:
         *,
         margin: float = 1.0,
         min_normal: float = 0.0,
+        torques: TorqueMap | None = None,
     ):
         self.grasp = grasp
         self.g = check_gravity(g)
@@ -194,6 +203,7 @@ class FrictionModel:
         self.Mg = grasp.weight(self.g)
         self.min_normal = check_min_normal(min_normal, self.Mg)
         self.fn = self.min_normal / self.Mg  # the squeeze in units of Mg
+        self.torques = torques
         self.mu_plan = self.mu / self.margin  # the cones the forces are planned in
         self.N = internal_force_basis(np.asarray(grasp.L))  # (3n, k)
         self.Phi = np.asarray(grasp.force_map)  # (3n, 3): forces per unit Mg u
@@ -260,7 +270,7 @@ class FrictionModel:
         return S
 
     def _fixed_rows(self) -> _Rows:
-        """Rows of the fixed-posture program: cones, then f_n >= FN (when FN > 0)."""
+        """Rows of the fixed-posture program: cones, f_n >= FN (when FN > 0), torque limits."""
         C, dims = self._cone_block()
         s0 = np.zeros(len(C))
         if self.fn > 0:
@@ -268,13 +278,31 @@ class FrictionModel:
             C = np.vstack([C, Sn])
             s0 = np.concatenate([s0, np.full(self.n, -self.fn)])
             dims += [1] * self.n
-        return _Rows(C @ self.Fu, C @ self.Fy, s0, np.array(dims, dtype=np.int64))
+        Su, Sy = C @ self.Fu, C @ self.Fy
+        if self.torques is not None:
+            Tu, Ty, t0 = self._torque_rows()
+            Su, Sy, s0 = np.vstack([Su, Tu]), np.vstack([Sy, Ty]), np.concatenate([s0, t0])
+            dims += [1] * len(t0)
+        return _Rows(Su, Sy, s0, np.array(dims, dtype=np.int64))
+
+    def _torque_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows ``limit -+ tau(u, y) >= 0`` of every joint, in units of Mg times the object size.
+
+        tau = gravity (-g u) + contact Mg (Fu u + Fy y): linear in (u, y).
+        """
+        tm = self.torques
+        scale = self.Mg * self.grasp.object.size
+        tau_u = (-self.g * tm.gravity + self.Mg * tm.contact @ self.Fu) / scale
+        tau_y = self.Mg * tm.contact @ self.Fy / scale
+        limit = tm.limits / scale
+        return np.vstack([-tau_u, tau_u]), np.vstack([-tau_y, tau_y]), np.concatenate([limit, limit])
 
     def _homogeneous_rows(self, w_dims: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rows in (w, y), w the allowed-direction coordinates: cones and f_n >= FN |w|.
 
         The squeeze becomes the second-order cone ``(f_n / FN, w)``: homogeneous in (w, y),
-        convex, and equal to f_n >= FN on the unit sphere.
+        convex, and equal to f_n >= FN on the unit sphere. (Torque limits are not
+        homogeneous; :meth:`tangent_step` adds them with their constant offsets.)
 
         Returns:
             (Sw (m, ru), Sy (m, k), dims).
@@ -359,6 +387,15 @@ class FrictionModel:
         """
         A_u = self.Phi_e @ self.Qu  # cost = |A_u w|^2 + |y|^2
         Sw, Sy, dims = self._homogeneous_rows(self.Qu.shape[1])
+        s0 = np.zeros(len(Sw))
+        if self.torques is not None:
+            # on the plane omega . w = 1: the limits hold as constants there, and a point w
+            # that keeps them keeps them at w / |w| too (its torques shrink by 1 / |w| <= 1
+            # with gravity's share), so each step still cannot increase V
+            Tu, Ty, t0 = self._torque_rows()
+            Sw, Sy = np.vstack([Sw, Tu @ self.Qu]), np.vstack([Sy, Ty])
+            s0 = np.concatenate([s0, t0])
+            dims = np.concatenate([dims, np.ones(len(t0), dtype=np.int64)])
         B = _tangent_basis(omega)
         nt, k = B.shape[1], self.free_dims
         AB = A_u @ B
@@ -368,7 +405,7 @@ class FrictionModel:
         c = np.zeros(nt + k)
         c[:nt] = 2.0 * AB.T @ (A_u @ omega)
         G = -np.hstack([Sw @ B, Sy])
-        status, x, _, _ = _socp.solve_one(P, c, G, Sw @ omega, dims)
+        status, x, _, _ = _socp.solve_one(P, c, G, Sw @ omega + s0, dims)
         if status != _socp.OPTIMAL:
             return None, math.inf
         w = omega + B @ x[:nt]
@@ -654,17 +691,23 @@ def _refine(model: FrictionModel, u0: np.ndarray, cost0: float) -> tuple[np.ndar
     return u / np.linalg.norm(u), cost * model.Mg**2, solves
 
 
-def optimize_posture(model: FrictionModel) -> FrictionPosture:
+def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> FrictionPosture:
     """The posture minimizing sum |f_i|^2 under friction, over every gravity direction.
 
     Deterministic: an exact feasibility test, a dense batch sweep and tangent-plane
-    refinement from the best local minima (see the module docstring).
+    refinement from the best local minima (see the module docstring). With torque limits
+    the feasibility test does not apply (a squeeze is bounded by the joints), and the
+    sweep decides: a posture it does not find is reported infeasible, not proven so.
+
+    Args:
+        model: the friction model.
+        starts: (k, 3) extra directions to try (e.g. the optimum without torque limits).
     """
-    evaluations = 1
+    evaluations = 0
     seed_u = None
-    if model.squeeze_margin() <= tol.cone_margin:
+    if model.torques is None and model.squeeze_margin() <= tol.cone_margin:
+        evaluations += 2
         margin, seed_u = model.posture_margin()
-        evaluations += 1
         if margin <= tol.cone_margin or seed_u is None:
             return FrictionPosture(
                 False, None, None, None, 0.0, evaluations, _infeasible_reason(model, margin)
@@ -674,6 +717,8 @@ def optimize_posture(model: FrictionModel) -> FrictionPosture:
     evaluations += len(U)
     fraction = feasible_share(model, feasible)
     extra = [_frictionless_limit_directions(model)]
+    if starts is not None:
+        extra.append(np.atleast_2d(np.asarray(starts, dtype=float)))
     if seed_u is not None:
         extra.append(seed_u[None])
         if fraction < SMALL_CAP and model.Qu.shape[1] == 3:
@@ -698,6 +743,12 @@ def optimize_posture(model: FrictionModel) -> FrictionPosture:
         evaluations += 1
         if sol.feasible and (best is None or sol.cost < best.cost):
             best = sol
+    if best is None and model.torques is not None:
+        reason = (
+            "no posture keeps every joint torque within its limit: the forces this grasp needs "
+            "are more than the hand can deliver"
+        )
+        return FrictionPosture(False, None, None, None, fraction, evaluations, reason)
     if best is None:  # the margin proved feasibility, so the seed direction holds
         raise NumericalError(
             "numerical failure: no feasible direction found although the feasibility margin is "
@@ -731,6 +782,8 @@ def friction_result(
     *,
     margin: float = 1.0,
     min_normal: float = 0.0,
+    torques: TorqueMap | None = None,
+    starts: np.ndarray | None = None,
 ) -> PostureResult:
     """The friction model's posture result: optimal over the sphere, or at a given posture.
 
@@ -741,21 +794,23 @@ def friction_result(
         posture: the paper's (phi, theta) [rad] to evaluate at, or None to optimize.
         margin: friction safety factor S >= 1.
         min_normal: smallest normal force of every contact [N].
+        torques: a hand's joint torques as a linear map, to keep within their limits.
+        starts: (k, 3) extra push directions for the search to try.
 
     Returns:
         A PostureResult with ``model="friction"`` and ``friction`` details; ``feasible``
         False (with a reason) when no force distribution can hold the object.
     """
-    model = FrictionModel(grasp, mu, g, margin=margin, min_normal=min_normal)
-    return _result(model, posture)
+    model = FrictionModel(grasp, mu, g, margin=margin, min_normal=min_normal, torques=torques)
+    return _result(model, posture, starts)
 
 
-def _result(model: FrictionModel, posture: tuple[float, float] | None) -> PostureResult:
+def _result(model: FrictionModel, posture: tuple[float, float] | None, starts: Any = None) -> PostureResult:
     grasp = model.grasp
     u_paper, _ = closed_form_direction(grasp)
     paper_cost = grasp.cost(u_paper, model.g)
     if posture is None:
-        found = optimize_posture(model)
+        found = optimize_posture(model, starts)
         u, feasible, forces, cost = found.u, found.feasible, found.forces, found.cost
         fraction, reason, mode, method = found.feasible_fraction, found.reason, "optimal", "global"
     else:
@@ -776,6 +831,7 @@ def _result(model: FrictionModel, posture: tuple[float, float] | None) -> Postur
         mu=readonly(model.mu),
         margin=model.margin,
         min_normal=model.min_normal,
+        torque_limited=model.torques is not None,
         frictionless_cost=float(paper_cost),
         frictionless_direction=readonly(u_paper),
         angle_to_frictionless=(

@@ -19,6 +19,7 @@ ways, then the other assignments if neither works; the best valid one is kept.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 import math
@@ -102,6 +103,9 @@ class HandResult:
         q: (nq,) the Pinocchio configuration.
         model: the hand model the configuration belongs to (views and checks use it; no
             later stage looks the hand up by name again).
+        torques: {joint: torque [N m]} each joint must apply to hold the planned forces
+            and the fingers' own weight (:mod:`handpose.torques`), or None before they are known.
+        torque_ok: whether every joint stays within its limit (None before).
     """
 
     name: str
@@ -118,6 +122,8 @@ class HandResult:
     attempts: int
     q: np.ndarray = field(repr=False)
     model: HandModel = field(repr=False, compare=False)
+    torques: dict[str, float] | None = None
+    torque_ok: bool | None = None
 
     def __post_init__(self) -> None:
         require_finite(
@@ -127,7 +133,45 @@ class HandResult:
             joints=list(self.joints.values()),
             min_clearance=self.min_clearance,
             q=self.q,
+            torques=None if self.torques is None else list(self.torques.values()),
         )
+
+    @property
+    def torque_limits(self) -> dict[str, float]:
+        """{joint: limit [N m]} from the hand's description."""
+        return dict(self.model.spec.torque_limits)
+
+    @property
+    def holds(self) -> bool:
+        """Whether the hand realizes the grasp: a valid configuration within the torque limits."""
+        return self.ok and self.torque_ok is not False
+
+    def moved(self, object_pose: np.ndarray) -> HandResult:
+        """The same grasp with object and hand turned together to a new object placement.
+
+        The fingers keep their joint angles; the wrist moves rigidly with the object, so
+        every check of the configuration (errors, pads, clearance) still holds.
+        """
+        import pinocchio as pin
+
+        T = np.asarray(object_pose, dtype=float) @ np.linalg.inv(np.asarray(self.object_pose))
+        base = T @ np.asarray(self.base_pose)
+        q = np.array(self.q)
+        q[:7] = pin.SE3ToXYZQUAT(pin.SE3(base[:3, :3], base[:3, 3]))
+        return dataclasses.replace(self, base_pose=base, object_pose=np.array(object_pose), q=q, torques=None)
+
+    def with_torques(self, torques: dict[str, float], scale_tol: float) -> HandResult:
+        """This result with its joint torques and their verdict (a limit is kept to scale_tol)."""
+        limits = self.torque_limits
+        ok = all(abs(t) <= limits[j] * (1 + scale_tol) for j, t in torques.items())
+        reason = self.reason
+        if not ok and self.ok:
+            j = max(torques, key=lambda name: abs(torques[name]) / limits[name])
+            reason = (
+                f"joint {j} would have to apply {abs(torques[j]):.3g} N m, over its {limits[j]:.3g} N m "
+                "limit: the grasp needs more force than the hand can deliver"
+            )
+        return dataclasses.replace(self, torques=dict(torques), torque_ok=ok, reason=reason)
 
     @property
     def contact_fingers(self) -> dict[int, Fingertip]:
@@ -157,11 +201,14 @@ class HandResult:
             "min_clearance": self.min_clearance,
             "pregrasp": self.pregrasp,
             "iterations": self.iterations,
+            "torques": None if self.torques is None else dict(self.torques),
+            "torque_limit": self.torque_limits,
+            "torque_ok": self.torque_ok,
         }
 
     def summary_lines(self) -> list[str]:
         """Return the lines the CLI summary shows for the hand."""
-        head = "ok" if self.ok else f"FAILED: {self.reason}"
+        head = "ok" if self.holds else f"FAILED: {self.reason}"
         lines = [f"hand      {self.name}: {head}"]
         for f in self.fingertips:
             lines.append(
@@ -170,6 +217,13 @@ class HandResult:
             )
         if self.min_clearance is not None:
             lines.append(f"  smallest clearance of the other links: {self.min_clearance * 1000:.2f} mm")
+        if self.torques is not None:
+            limits = self.torque_limits
+            j = max(self.torques, key=lambda name: abs(self.torques[name]) / limits[name])
+            lines.append(
+                f"  largest joint torque: {j} {abs(self.torques[j]):.3f} N m "
+                f"({abs(self.torques[j]) / limits[j] * 100:.0f} % of its limit)"
+            )
         return lines
 
 

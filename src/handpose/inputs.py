@@ -20,6 +20,12 @@ from .tolerances import tol
 
 DEFAULT_GRAVITY = 9.81  # [m/s^2]
 DEFAULT_DENSITY = 1000.0  # [kg/m^3] water; used when neither mass nor density is known
+# what the pipeline plans friction grasps with (the model classes default to plain Coulomb):
+# a friction safety factor S = 2 and a squeeze of one object weight per finger. The smallest
+# round values with which every shipped grasp held in all nine simulated cases, in the
+# Allegro hand and with point fingers (bench/bench_check.py; README "Margins").
+DEFAULT_MARGIN = 2.0
+DEFAULT_MIN_NORMAL_WEIGHTS = 1.0  # [Mg] per contact
 
 # accepted ranges, SI units (the README's "Accepted values" table)
 MASS = (1e-6, 1e6)  # [kg]: a milligram to a thousand tonnes

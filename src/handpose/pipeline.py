@@ -6,16 +6,20 @@ This is the one module that knows every stage; the CLI and the Python API's
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from .contacts import ContactSet, project_contacts
-from .exceptions import ContactError, InputError
+from .exceptions import ContactError, HandposeWarning, InputError
 from .grasp import Grasp, build_grasp
+from .inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS, check_gravity, number
 from .objects import RigidObject, load_object
-from .inputs import check_gravity
 from .posture import PostureResult, evaluate_posture, optimal_posture
 from .scene import Scene
 
@@ -31,8 +35,9 @@ class Solution:
         grasp: the grasp model.
         posture: the posture and its forces.
         hand: the hand configuration, or None when no hand was asked for.
+        check: the physics check (:func:`check`), or None when it was not run.
         timings: seconds spent in each stage (``load``, ``contacts``, ``grasp``,
-            ``posture``, ``hand``).
+            ``posture``, ``hand``, ``torques``, ``check``).
     """
 
     scene: Scene
@@ -41,12 +46,17 @@ class Solution:
     grasp: Grasp
     posture: PostureResult
     hand: Any = None
+    check: Any = None
     timings: dict[str, float] = field(default_factory=dict, compare=False)
 
     @property
     def realized(self) -> bool:
-        """Whether the request was realized (a feasible posture and, if asked, a hand)."""
-        return self.posture.feasible and (self.hand is None or bool(self.hand.ok))
+        """Whether the request was realized: a feasible posture, a hand that holds it, a check that holds.
+
+        The hand only when one was asked for; the check's nominal case only when it was run.
+        """
+        held = self.check is None or self.check.case("nominal").held
+        return self.posture.feasible and (self.hand is None or self.hand.holds) and held
 
     @property
     def reason(self) -> str | None:
@@ -54,8 +64,10 @@ class Solution:
         if not self.posture.feasible:
             f = self.posture.friction
             return f.reason if f is not None and f.reason else "no feasible posture"
-        if self.hand is not None and not self.hand.ok:
+        if self.hand is not None and not self.hand.holds:
             return str(self.hand.reason)
+        if self.check is not None and not self.check.case("nominal").held:
+            return "the simulated grasp does not hold: " + "; ".join(self.check.case("nominal").reasons)
         return None
 
     def to_dict(self) -> dict[str, Any]:
@@ -63,6 +75,15 @@ class Solution:
         from .report import to_dict
 
         return to_dict(self)
+
+    def _repr_html_(self) -> str:
+        """The 3-D page inline, for Jupyter: the self-contained page in an iframe."""
+        import html
+
+        from .viewer import scene_html
+
+        page, _ = scene_html(self)
+        return f'<iframe srcdoc="{html.escape(page)}" style="width:100%;height:560px;border:0"></iframe>'
 
 
 def solve(scene: Scene) -> Solution:
@@ -85,6 +106,7 @@ def solve(scene: Scene) -> Solution:
     if scene.method not in ("closed_form", "numeric"):
         raise InputError(f"unknown posture method '{scene.method}'; known: closed_form, numeric")
     hand_spec = _hand_spec(scene.hand)
+    _check_margins(scene)
 
     t = time.perf_counter()
     obj = load_object(scene.object, scale=scene.scale, mass=scene.mass, density=scene.density)
@@ -116,7 +138,46 @@ def solve(scene: Scene) -> Solution:
         t = time.perf_counter()
         hand = solve_hand(load_hand(hand_spec), obj, contacts, posture.object_pose)
         timings["hand"] = time.perf_counter() - t
-    return Solution(scene, obj, contacts, grasp, posture, hand, timings)
+        if hand.ok:
+            t = time.perf_counter()
+            posture, hand = _hold(posture, hand, scene, g)
+            timings["torques"] = time.perf_counter() - t
+    return Solution(scene, obj, contacts, grasp, posture, hand, timings=timings)
+
+
+def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[PostureResult, Any]:
+    """The joint torques holding the planned forces; over the limits, the torque-limited posture.
+
+    Stages: the friction optimum (no torque limits) places the object; the IK puts the hand
+    on it; the torques follow. When a joint is over its limit, the posture search runs
+    again with the torque limits as constraints, the hand kept rigid with the object (its
+    configuration relative to the object does not depend on the posture: the wrist is
+    free), and the hand is turned with the object to the new posture.
+    """
+    from .friction import friction_result
+    from .tolerances import tol
+    from .torques import torque_map
+
+    tm = torque_map(hand, posture.grasp.contacts)
+    tau = tm.torques(posture.push_direction, g, posture.forces)
+    over = bool((np.abs(tau) > tm.limits * (1 + tol.cone_solve)).any())
+    limited = posture.friction is not None and posture.mode == "optimal" and scene.torque_limits
+    if over and limited:
+        fr = posture.friction
+        better = friction_result(
+            posture.grasp,
+            fr.mu,
+            g,
+            margin=fr.margin,
+            min_normal=fr.min_normal,
+            torques=tm,
+            starts=posture.push_direction[None],
+        )
+        if better.feasible:
+            posture, hand = better, hand.moved(better.object_pose)
+            tm = torque_map(hand, posture.grasp.contacts)
+            tau = tm.torques(posture.push_direction, g, posture.forces)
+    return posture, hand.with_torques(dict(zip(tm.joints, tau.tolist())), tol.cone_solve)
 
 
 def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
@@ -124,10 +185,39 @@ def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
     if scene.mu is not None:
         from .friction import friction_result
 
-        return friction_result(grasp, scene.mu, g, given, margin=scene.margin, min_normal=scene.min_normal)
+        margin, min_normal = planning_margins(scene, grasp.weight(g))
+        return friction_result(grasp, scene.mu, g, given, margin=margin, min_normal=min_normal)
     if given is not None:
         return evaluate_posture(grasp, given[0], given[1], g)
     return optimal_posture(grasp, g, method=scene.method)
+
+
+def _check_margins(scene: Scene) -> None:
+    """Refuse bad margins early; warn when they cannot apply (no friction model)."""
+    from .friction import check_margin
+
+    if scene.margin is not None:
+        check_margin(scene.margin)
+    if scene.min_normal is not None:
+        number("min_normal", scene.min_normal, (0.0, math.inf), "N")
+    if scene.mu is None and (scene.margin is not None or scene.min_normal is not None):
+        warnings.warn(
+            "margin and min_normal plan friction grasps (--mu); the paper's push-or-pull model has no "
+            "friction, so they are not used",
+            HandposeWarning,
+            stacklevel=3,
+        )
+
+
+def planning_margins(scene: Scene, weight: float) -> tuple[float, float]:
+    """(S, FN [N]) a friction grasp is planned with: the scene's, else the defaults.
+
+    The default squeeze is relative to the weight, ``DEFAULT_MIN_NORMAL_WEIGHTS * M g``, so
+    that a heavy and a light object are held alike (the check's pushes are 0.3 M g).
+    """
+    margin = DEFAULT_MARGIN if scene.margin is None else scene.margin
+    min_normal = DEFAULT_MIN_NORMAL_WEIGHTS * weight if scene.min_normal is None else scene.min_normal
+    return margin, min_normal
 
 
 def _hand_spec(name: str | None) -> str | None:
@@ -138,3 +228,78 @@ def _hand_spec(name: str | None) -> str | None:
 
     load_hand_spec(name)  # raises UnknownName, naming the known hands
     return name
+
+
+CHECK_MU = 0.5  # friction simulated for a frictionless (paper's) solution, which has none
+POINT_FINGER_RADIUS = 0.012  # [m] point fingers without a hand: the Allegro's tip size
+
+
+def simulation_input(sol: Solution) -> Any:
+    """The physics check's input (:class:`handpose.sim.SimGrasp`) for a solution.
+
+    Raises:
+        InputError: the solution holds nothing to check (no feasible posture, or a hand
+            that cannot hold it).
+    """
+    from .sim import SimGrasp, SimHand
+
+    post, hand = sol.posture, sol.hand
+    if not post.feasible or post.forces is None:
+        raise InputError(f"nothing to check: {sol.reason}")
+    if hand is not None and not hand.ok:
+        raise InputError(f"nothing to check: the hand cannot hold it ({hand.reason})")
+    pose = np.asarray(hand.object_pose if hand is not None else post.object_pose)
+    R, t = pose[:3, :3], pose[:3, 3]
+    n = len(sol.contacts)
+    sim_hand = None
+    if hand is not None:
+        spec = hand.model.spec
+        tips = {f.contact: f.frame for f in hand.fingertips}
+        sim_hand = SimHand(
+            urdf=spec.urdf,
+            package_dir=spec.package_dir,
+            base_pose=np.asarray(hand.base_pose),
+            joints=dict(hand.joints),
+            tip_links=tuple(tips[i] for i in range(n)),
+            torque_limit=dict(spec.torque_limits),
+            torques=None if hand.torques is None else dict(hand.torques),
+        )
+    mu = np.asarray(post.friction.mu) if post.friction is not None else np.full(n, CHECK_MU)
+    return SimGrasp(
+        hull_vertices=np.asarray(sol.object.hull.vertices),
+        hull_faces=np.asarray(sol.object.hull.faces),
+        object_pose=pose,
+        mass=float(sol.object.mass),
+        com=np.asarray(sol.object.com),
+        inertia=np.asarray(sol.object.inertia),
+        gravity=float(post.gravity),
+        contacts=np.asarray(sol.contacts.positions) @ R.T + t,
+        normals=np.asarray(sol.contacts.normals) @ R.T,
+        forces=np.asarray(post.forces) @ R.T,
+        mu=mu,
+        tip_radius=float(hand.tip_radius) if hand is not None else POINT_FINGER_RADIUS,
+        hand=sim_hand,
+    )
+
+
+def check(sol: Solution, cases: Any = None) -> Solution:
+    """Simulate a solved grasp in MuJoCo (the ``sim`` extra); return the solution with its check.
+
+    The hand (or three point fingers pushing along the normals) holds the object with the
+    planned forces: joint stiffness around the IK angles plus the feed-forward torques;
+    the nominal case and perturbations (mu -20 %, mass +20 %, a 0.3 Mg push along each
+    world axis) are run (:mod:`handpose.sim`).
+
+    Args:
+        sol: a solution with a feasible posture.
+        cases: names of the cases to run (default all).
+
+    Raises:
+        InputError: MuJoCo is not installed, or the solution holds nothing to check.
+    """
+    from .sim import run_check
+
+    t = time.perf_counter()
+    result = run_check(simulation_input(sol), cases)
+    timings = {**sol.timings, "check": time.perf_counter() - t}
+    return dataclasses.replace(sol, check=result, timings=timings)

@@ -49,6 +49,7 @@ def to_dict(sol: Solution) -> dict[str, Any]:
         "cost": _opt(post.cost),
         "cost_as_loaded": _opt(post.cost_as_loaded),
         "contact_centroid": _list(contacts.centroid),
+        "rotational_stiffness": _opt(post.rotational_stiffness),
         "note": post.note,
     }
     if post.friction is not None:
@@ -56,6 +57,9 @@ def to_dict(sol: Solution) -> dict[str, Any]:
         posture.update(
             {
                 "mu": _list(fr.mu),
+                "margin": float(fr.margin),
+                "min_normal": float(fr.min_normal),
+                "torque_limited": bool(fr.torque_limited),
                 "frictionless_cost": float(fr.frictionless_cost),
                 "frictionless_gravity_direction": _list(-np.asarray(fr.frictionless_direction)),
                 "angle_to_frictionless": _opt(fr.angle_to_frictionless),
@@ -113,6 +117,7 @@ def to_dict(sol: Solution) -> dict[str, Any]:
         "posture": posture,
         "forces": forces,
         "hand": None if sol.hand is None else sol.hand.to_dict(),
+        "check": None if sol.check is None else sol.check.to_dict(),
         "realized": sol.realized,
         "reason": sol.reason,
     }
@@ -196,25 +201,40 @@ def summary(sol: Solution) -> str:
         if post.feasible:
             angle = math.degrees(fr.angle_to_frictionless)
             lines.append(
-                f"friction  mu {mu_text(fr.mu)}: V / paper's (Mg)^2/n = "
+                f"friction  mu {mu_text(fr.mu)}, margin {fr.margin:g}, squeeze {fr.min_normal:g} N"
+                + (", within the joint torque limits" if fr.torque_limited else "")
+                + ": V / paper's (Mg)^2/n = "
                 f"{post.cost / fr.frictionless_cost:.4f}; {angle:.2f} deg from the paper's posture; "
                 f"feasible on {fr.feasible_fraction * 100:.3g} % of directions"
             )
         else:
             lines.append(f"friction  mu {mu_text(fr.mu)}: no feasible posture")
+    stiffness = post.rotational_stiffness
+    if stiffness is not None:
+        verdict = (
+            "the planned forces alone would tip it; the fingers' stiffness must hold it"
+            if stiffness < 0
+            else "stable under the planned forces"
+        )
+        lines.append(f"stability smallest rotational stiffness {stiffness:+.4g} N m/rad: {verdict}")
     if post.note:
         lines.append(f"note      {post.note}")
     if post.feasible and post.forces is not None and post.contact_forces is not None:
-        lines.append(
-            "forces [N] on the object   contact frame (X, Y, Z=normal)    mesh axes                    |f|"
-        )
+        fr = post.friction
+        head = "forces [N] on the object   contact frame (X, Y, Z=normal)    mesh axes                    |f|"
+        lines.append(head + ("       f_n  usage" if fr is not None else ""))
         for k in range(len(contacts)):
+            extra = ""
+            if fr is not None and fr.normal_forces is not None and fr.friction_usage is not None:
+                extra = f"  {fr.normal_forces[k]:8.4f}  {fr.friction_usage[k]:5.3f}"
             lines.append(
                 f"  {k + 1:<24} {_vec(post.contact_forces[k])}  {_vec(post.forces[k])}  "
-                f"{np.linalg.norm(post.forces[k]):.4f}"
+                f"{np.linalg.norm(post.forces[k]):.4f}{extra}"
             )
     if sol.hand is not None:
         lines.extend(sol.hand.summary_lines())
+    if sol.check is not None:
+        lines.extend(sol.check.summary_lines())
     if not sol.realized:
         lines.append(f"NOT REALIZED: {sol.reason}")
     return "\n".join(lines) + "\n"

@@ -45,8 +45,12 @@ class Scene:
         hand: hand name, or ``"none"``.
         mu: friction coefficient (a float or one per contact), or None for the paper's
             frictionless model.
-        margin: friction safety factor S >= 1 of the friction model (``|f_t| <= mu f_n / S``).
-        min_normal: smallest normal force of every contact in the friction model [N].
+        margin: friction safety factor S >= 1 of the friction model (``|f_t| <= mu f_n / S``),
+            or None for the default (2).
+        min_normal: smallest normal force of every contact in the friction model [N], or
+            None for the default (one object weight, M g).
+        torque_limits: with a hand and friction, keep the joint torques within the hand's
+            limits in the posture search (on by default).
         method: ``"closed_form"`` or ``"numeric"`` (frictionless model).
         title: a name for the scene, for summaries and pages.
     """
@@ -60,8 +64,9 @@ class Scene:
     gravity: float = DEFAULT_GRAVITY
     hand: str = "none"
     mu: float | tuple[float, ...] | None = None
-    margin: float = 1.0
-    min_normal: float = 0.0
+    margin: float | None = None
+    min_normal: float | None = None
+    torque_limits: bool = True
     method: str = "closed_form"
     title: str | None = None
 
@@ -119,6 +124,12 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         values["posture"] = parse_posture(data["posture"])
     if "mu" in data:
         values["mu"] = parse_mu(data["mu"])
+    if "torque_limits" in data:
+        if not isinstance(data["torque_limits"], bool):
+            raise InputError(
+                f"scene key 'torque_limits' must be true or false, got {data['torque_limits']!r}"
+            )
+        values["torque_limits"] = data["torque_limits"]
     for key in ("hand", "method", "title"):
         if key in data:
             if not isinstance(data[key], str):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import base64
 import html
+import json
 import time
 from dataclasses import dataclass
 from importlib.resources import files
@@ -48,14 +49,21 @@ class SceneInfo:
     Attributes:
         force_scale: arrow length per newton [m/N], the same for every arrow.
         size: the object's size [m] the markers are scaled to.
-        camera: (3,) camera position, world frame [m] (it looks at the origin, the COM).
+        target: (3,) the point the camera looks at, world frame [m]: the centre of the
+            object and the fingertips.
+        radius: radius of the sphere around ``target`` holding the object and fingertips [m].
+        camera: (3,) camera position, world frame [m].
         paths: the scene paths set, e.g. ``meshcat/object``, ``meshcat/hand/link_1.0_0``.
+        animations: the checked cases whose simulated motion the page can play.
     """
 
     force_scale: float
     size: float
+    target: np.ndarray
+    radius: float
     camera: np.ndarray
     paths: tuple[str, ...]
+    animations: tuple[str, ...] = ()
 
 
 class RecordingWindow:
@@ -70,9 +78,10 @@ class RecordingWindow:
 
         self.tree = SceneTree()
         self.order: list[str] = []
+        self.animations: list[bytes] = []
 
     def send(self, command: Any) -> None:
-        """Record one meshcat command (SetObject, SetTransform, SetProperty, Delete)."""
+        """Record one meshcat command (SetObject, SetTransform, SetProperty, Delete, SetAnimation)."""
         import umsgpack
         from meshcat.servers.tree import find_node
 
@@ -92,6 +101,8 @@ class RecordingWindow:
         elif kind == "delete" and path:
             parent = find_node(self.tree, path[:-1])
             parent.pop(path[-1], None)
+        elif kind == "set_animation":  # not part of the scene: the page plays it on request
+            self.animations.append(packed)
 
     def commands(self) -> list[bytes]:
         """The recorded commands, in the order meshcat's server would replay them."""
@@ -143,11 +154,28 @@ handposeScene.reduce(function (chain, uri) {{
       window.handposeApplied += 1;
     }})
     .catch(function (err) {{ window.handposeErrors.push(String(err)); }});
-}}, Promise.resolve());
+}}, Promise.resolve()).then(function () {{
+  var first = Object.keys(handposeAnimations)[0];
+  if (first !== undefined) {{ handposeAnimate(first); }}
+}});
+var handposeAnimations = {animations};
+function handposeAnimate(name) {{
+  return fetch(handposeAnimations[name])
+    .then(function (res) {{ return res.arrayBuffer(); }})
+    .then(function (buffer) {{ viewer.handle_command_bytearray(new Uint8Array(buffer)); }})
+    .catch(function (err) {{ window.handposeErrors.push(String(err)); }});
+}}
 </script>
 </body>
 </html>
 """
+
+
+HAND_OPACITY = 0.45  # the hand must not hide the object, the arrows and the cones
+ANIMATION_PERIOD = 0.04  # [s] between the frames of a simulated motion
+STILL = 1e-4  # [m, or rad] a link moving less than this gets no animation track
+CAMERA_DIRECTION = np.array([1.2, -1.7, 1.0])  # front-right, above
+CAMERA_DISTANCE = 2.6  # [framed radii]
 
 
 def _swatch(color: int, text: str) -> str:
@@ -177,8 +205,31 @@ def _legend(sol: Solution, info: SceneInfo) -> str:
     if post.friction is not None:
         keys.append(_swatch(COLORS["cone"], "friction cones"))
     if sol.hand is not None:
-        keys.append(_swatch(COLORS["hand"], f"{sol.hand.name}" + ("" if sol.hand.ok else " (not valid)")))
+        keys.append(_swatch(COLORS["hand"], f"{sol.hand.name}" + ("" if sol.hand.holds else " (not valid)")))
     lines.append(" ".join(keys))
+    toggles = [("hand", "hand")] if sol.hand is not None else []
+    toggles += [("forces", "forces"), ("weight", "weight")]
+    if post.friction is not None:
+        toggles.append(("cones", "cones"))
+    if sol.check is not None:
+        options = " ".join(
+            f'<option value="{html.escape(c.name)}">{html.escape(c.name)}: '
+            f"{'held' if c.held else 'FAILED'}</option>"
+            for c in sol.check.cases
+        )
+        verdict = f"{sum(c.held for c in sol.check.cases)} of {len(sol.check.cases)} cases hold"
+        lines.append(
+            f"MuJoCo check: {verdict}; play "
+            f'<select id="handpose-case" onchange="handposeAnimate(this.value)">{options}</select>'
+        )
+    lines.append(
+        "show: "
+        + " ".join(
+            f'<label><input type="checkbox" checked data-path="{path}" '
+            f"onchange=\"viewer.set_property(['meshcat', '{path}'], 'visible', this.checked)\">{text}</label>"
+            for path, text in toggles
+        )
+    )
     return "<br>".join(lines)
 
 
@@ -264,7 +315,7 @@ def build_scene(vis: Any, sol: Solution) -> SceneInfo:
         pin.forwardKinematics(hand.model, data, np.asarray(sol.hand.q))
         for g in hand.geometry:
             mesh = _mesh_geometry(g.mesh.vertices, g.mesh.faces)
-            put(f"hand/{g.name}", mesh, _material(COLORS["hand"]), g.pose(data))
+            put(f"hand/{g.name}", mesh, _material(COLORS["hand"], HAND_OPACITY), g.pose(data))
 
     # contacts and forces (world frame); arrows end at the contact they act on
     p_world = np.asarray(contacts.positions) @ R.T + t
@@ -306,14 +357,75 @@ def build_scene(vis: Any, sol: Solution) -> SceneInfo:
             pose = _pose(_align_y(n), p - n * height / 2)
             put(f"cones/{k}", cone, _material(COLORS["cone"], 0.35), pose)
 
-    # the camera: looking at the COM from the front-right, above, at ~2.3 object sizes;
-    # its frame is Y-up: world (x, y, z) -> (x, z, -y)
-    camera = np.array([1.2, -1.7, 1.0]) * size
+    # the camera frames the object and the fingertips: meshcat's camera looks at the
+    # origin, so the scene is shifted by minus their centre; the camera's frame is Y-up:
+    # world (x, y, z) -> (x, z, -y)
+    points = np.vstack([np.asarray(obj.hull.vertices) @ R.T + t, p_world])
+    if sol.hand is not None and sol.hand.fingertips:
+        points = np.vstack([points, p_world + sol.hand.tip_radius * (np.asarray(contacts.normals) @ R.T)])
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    target = 0.5 * (lo + hi)
+    radius = float(np.linalg.norm(points - target, axis=1).max())
+    offset = CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION) * CAMERA_DISTANCE * radius
+    vis.set_transform(_pose(np.eye(3), -target))
     vis_root = _root(vis)
-    vis_root["/Cameras/default/rotated/<object>"].set_property("position", [camera[0], camera[2], -camera[1]])
+    vis_root["/Cameras/default/rotated/<object>"].set_property("position", [offset[0], offset[2], -offset[1]])
     vis_root["/Axes"].set_property("visible", False)  # the COM sits at the origin: no triad there
     vis_root["/Grid"].set_property("visible", False)  # nothing rests on a floor here
-    return SceneInfo(force_scale=scale, size=size, camera=camera, paths=tuple(paths))
+    animations = _animate(vis, sol) if sol.check is not None else ()
+    return SceneInfo(
+        force_scale=scale,
+        size=size,
+        target=target,
+        radius=radius,
+        camera=target + offset,
+        paths=tuple(paths),
+        animations=animations,
+    )
+
+
+def _moves(poses: list[np.ndarray]) -> bool:
+    """Whether a sequence of placements moves visibly (0.1 mm, or 0.1 mm at 10 cm)."""
+    first = poses[0]
+    return any(np.abs(T - first).max() > STILL for T in poses)
+
+
+def _animate(vis: Any, sol: Solution) -> tuple[str, ...]:
+    """Send each checked case's simulated motion as a meshcat animation; return their names.
+
+    The object and the hand's links move as simulated; contacts, forces and cones stay
+    where they were planned (a grasp that holds shows no visible motion).
+    """
+    import pinocchio as pin
+    from meshcat.animation import Animation
+
+    names = []
+    hand = sol.hand.model if sol.hand is not None else None
+    data = hand.model.createData() if hand is not None else None
+    for case in sol.check.cases:
+        traj = case.trajectory
+        if traj is None:
+            continue
+        step = max(1, round(ANIMATION_PERIOD / max(float(np.diff(traj.times[:2])[0]), 1e-9)))
+        frames = range(0, len(traj.times), step)
+        tracks = {"object": [np.asarray(traj.object_poses[i]) for i in frames]}
+        if hand is not None:
+            links: dict[str, list[np.ndarray]] = {f"hand/{g.name}": [] for g in hand.geometry}
+            for i in frames:
+                q = hand.set_joints(np.asarray(sol.hand.q), dict(zip(traj.joints, traj.angles[i])))
+                pin.forwardKinematics(hand.model, data, q)
+                for g in hand.geometry:
+                    links[f"hand/{g.name}"].append(g.pose(data))
+            # a link that does not move needs no track (the page stays small)
+            tracks.update({k: v for k, v in links.items() if _moves(v)})
+        anim = Animation(default_framerate=round(1.0 / ANIMATION_PERIOD))
+        for k in range(len(frames)):
+            with anim.at_frame(vis, k) as frame:
+                for path, poses in tracks.items():
+                    frame[path].set_transform(poses[k])
+        vis.set_animation(anim, play=True, repetitions=1)
+        names.append(case.name)
+    return tuple(names)
 
 
 def _root(vis: Any) -> Any:
@@ -341,12 +453,20 @@ def scene_html(sol: Solution) -> tuple[str, SceneInfo]:
     )
     viewer_js = (files("meshcat") / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
     viewer_js = viewer_js.replace("</script", "<\\/script")
+    animations = ",\n".join(
+        f"{json.dumps(name)}: "
+        + '"data:application/octet-binary;base64,'
+        + base64.b64encode(c).decode("ascii")
+        + '"'
+        for name, c in zip(info.animations, window.animations)
+    )
     page = PAGE.format(
         title=html.escape(f"handpose: {sol.scene.title or sol.object.name}"),
         legend=_legend(sol, info),
         viewer_js=viewer_js,
         count=len(commands),
         commands="[\n" + uris + "\n]",
+        animations="{\n" + animations + "\n}",
     )
     return page, info
 
