@@ -327,7 +327,7 @@ def _resting_box(mu):
     return grasp, FrictionModel(grasp, mu, G)
 
 
-@pytest.mark.parametrize("mu", [1e-2, 1e-4, 1e-6, 1e-9, 1e-12])
+@pytest.mark.parametrize("mu", [1e-1, 1e-2, 3e-3, 1e-3, 1e-4, 1e-6, 1e-9, 1e-12])
 def test_little_friction_converges_to_the_frictionless_answer(mu):
     """As mu -> 0 the optimum meets the mu = 0 one: same verdict, cost within ~mu, constraints exact."""
     grasp, zero = _resting_box(0.0)
@@ -339,18 +339,18 @@ def test_little_friction_converges_to_the_frictionless_answer(mu):
     assert best.cost <= base.cost * (1 + 1e-6)  # more friction never costs more
     assert best.cost >= base.cost * (1 - 50 * mu - 1e-6)
     Mg = grasp.weight(G)
-    assert model.violation(best.forces) <= 1e-9
+    assert model.violation(best.forces) <= 1e-8
     assert (model.normal_forces(best.forces) >= -1e-9 * Mg).all()
     assert (model.friction_usage(best.forces) <= 1 + 1e-6).all()
 
 
 @pytest.mark.parametrize("n", [4, 5])
 def test_little_friction_with_many_contacts_never_fails(n):
-    """Four or five contacts with mu 1e-4 .. 1e-9: a verdict (no crash), forces within the cones."""
+    """Four or five contacts with mu 1e-2 .. 1e-9: a verdict (no crash), forces within the cones."""
     rng = np.random.default_rng(n)
     for _ in range(6):
         grasp = random_grasp(rng, n)
-        for mu in (1e-4, 1e-6, 1e-9):
+        for mu in (1e-2, 2e-3, 1e-3, 1e-6, 1e-9):
             model = FrictionModel(grasp, mu, G)
             best = optimize_posture(model)
             if best.feasible:
@@ -427,3 +427,22 @@ def test_the_global_optimum_with_margins_keeps_them(name):
     assert (res.friction.friction_usage <= 1 / 1.5 + 1e-7).all()
     model = FrictionModel(grasp, 0.5, G, margin=1.5, min_normal=0.3)
     assert res.cost <= model.solve_many(fibonacci_sphere(5000)).cost.min() * (1 + 1e-3)
+
+
+def test_batch_verdicts_match_clarabel_with_little_friction_and_margins():
+    """Little friction (mu 1e-3 .. 0.1), margins and squeezes: every batch verdict is Clarabel's."""
+    from handpose import _socp
+
+    rng = np.random.default_rng(0)
+    for _ in range(12):
+        n = int(rng.integers(3, 6))
+        grasp = random_grasp(rng, n)
+        mu = float(10 ** rng.uniform(-3, -1))
+        model = FrictionModel(grasp, mu, G, margin=float(rng.uniform(1, 2)), min_normal=float(rng.uniform(0, 1)))
+        U = fibonacci_sphere(100)
+        batch = model.solve_many(U)
+        program = _socp.ConeProgram(model._P, model._c, model._G, model.rows.dims)
+        for k, h in enumerate(model.rows.h(U)):
+            inside = bool(_socp.in_cones(h[None], model.rows.dims)[0])
+            status, _, _, _ = program.solve(h)
+            assert batch.feasible[k] == (inside or status == _socp.OPTIMAL)

@@ -124,10 +124,11 @@ def test_torque_limits_move_the_posture_when_they_bind(tmp_path, held_box):
     plain = {"mu": 0.5, "margin": 1.0, "min_normal": 0.0}  # the plain Coulomb model
     free_sol = solve(Scene(object="box", hand="allegro_right", **plain))
     free = free_sol.hand.torques["joint_5.0"]
-    hand = _weak_hand(tmp_path, "joint_5.0", round(0.7 * abs(free), 5))
+    limit = round(0.7 * abs(free), 5)
+    hand = _weak_hand(tmp_path, "joint_5.0", limit)
     limited = solve(Scene(object="box", hand=str(hand), **plain))
     assert limited.realized and limited.hand.torque_ok and limited.posture.friction.torque_limited
-    assert abs(limited.hand.torques["joint_5.0"]) <= 0.7 * abs(free) * (1 + 1e-6)
+    assert abs(limited.hand.torques["joint_5.0"]) <= limit * (1 + 1e-6)
     assert limited.posture.cost >= free_sol.posture.cost * (1 - 1e-9)
     tm = torque_map(limited.hand, limited.contacts)
     tau = tm.torques(limited.posture.push_direction, G, limited.posture.forces)

@@ -1,561 +1,616 @@
-"""A small dense second-order-cone solver for the friction problems.
+"""Second-order cone programs of the friction model: Clarabel for one, numpy for a batch.
 
-Solves ``minimize 1/2 x.P x + c.x  subject to  h - G x in K`` where K is a product of
-second-order cones ``{(t, v) : t >= |v|}`` (a cone of dimension 1 is the half-line t >= 0),
-with the homogeneous self-dual embedding for quadratic objectives of Clarabel (Goulart and
-Chen, 2024): Nesterov-Todd scaling, Mehrotra predictor-corrector, infeasibility
-certificates (the scaling and step computations follow Vandenberghe's notes on CVXOPT).
-The problems handpose builds have a handful of variables and cones, so each KKT solve is a
-d x d Cholesky solve of P + G^T W^-2 G with one step of iterative refinement.
+Every problem reads ``minimize 1/2 x.P x + c.x  subject to  h - G x in K``, K a product of
+cones given by ``dims``: a dimension 1 is the half-line t >= 0, a dimension q >= 2 the
+second-order cone {(t, v) : t >= |v|}. That is Clarabel's ``A x + s = b, s in K`` with A = G
+and b = h, so single problems go to Clarabel (Goulart and Chen, 2024) directly.
 
-The kernel is compiled with numba when it is installed (``cache=True``: once per machine);
-without numba the same code runs as plain Python, correct but about 100 times slower.
+Batches (one P, c, G and many h, as in the posture sweep) go to a vectorized port of the
+same kind of solver: homogeneous self-dual embedding, Nesterov-Todd scaling, Mehrotra
+predictor-corrector (Vandenberghe, "The CVXOPT linear and quadratic cone program solvers"),
+every operation applied to the whole batch at once with the batch on the last axis.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
+import clarabel
 import numpy as np
+import scipy.sparse as sp
 
-try:  # numba is a dependency; the fallback keeps the package importable without it
-    from numba import njit, prange
-except ImportError:  # pragma: no cover - exercised only without numba
-    prange = range
+from .exceptions import InputError
 
-    def njit(*args, **kwargs):  # type: ignore[no-redef]
-        """Identity decorator standing in for numba.njit."""
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
-
-
-OPTIMAL, INFEASIBLE, MAX_ITERATIONS, NUMERICAL = 0, 1, 2, 3
+OPTIMAL, INFEASIBLE, MAX_ITERATIONS, NUMERICAL, UNBOUNDED = 0, 1, 2, 3, 4
 STATUS = {
     OPTIMAL: "optimal",
     INFEASIBLE: "infeasible",
     MAX_ITERATIONS: "max_iterations",
     NUMERICAL: "numerical",
+    UNBOUNDED: "unbounded",
 }
 
-TOL = 1e-9  # default relative tolerance of the residuals and the duality gap
-INF_TOL = 1e-9  # infeasibility certificate
-ITER_MAX = 60
-REFINE_BELOW = 1e-5  # KKT solves are refined once mu has fallen below this share of its start
-SAFE_TOL = 1e-6  # a stalled run's best iterate is accepted when this accurate
+TOL = 1e-9  # default relative tolerance of the residuals, the duality gap and the certificates
+SAFE_TOL = 1e-6  # an almost-solved (Clarabel) or stalled (batch) answer is accepted this accurate
+ITER_MAX = 60  # interior-point iterations before giving up (both solvers)
+RETRY_TOL = 1e-8  # Clarabel's default tolerance: a solve that stalls short of a tighter one is retried at it
+
+# Clarabel's answer to ours. "Almost" means its reduced tolerances, which are set to SAFE_TOL.
+_FROM_CLARABEL = {
+    clarabel.SolverStatus.Solved: OPTIMAL,
+    clarabel.SolverStatus.AlmostSolved: OPTIMAL,
+    clarabel.SolverStatus.PrimalInfeasible: INFEASIBLE,
+    clarabel.SolverStatus.AlmostPrimalInfeasible: INFEASIBLE,
+    clarabel.SolverStatus.DualInfeasible: UNBOUNDED,
+    clarabel.SolverStatus.AlmostDualInfeasible: UNBOUNDED,
+    clarabel.SolverStatus.MaxIterations: MAX_ITERATIONS,
+}
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _jdot(x, y, o, q):
-    r = x[o] * y[o]
-    for j in range(o + 1, o + q):
-        r -= x[j] * y[j]
-    return r
+def _check(P: Any, c: Any, G: Any, dims: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The problem data as float arrays (and int cone dimensions), shapes checked.
 
-
-@njit(cache=True, error_model="numpy")
-def _shift_interior(v, dims):
-    """Move v into the interior of K by adding a multiple of the identity (in place)."""
-    worst = -1e300
-    o = 0
-    for q in dims:
-        n1 = 0.0
-        for j in range(o + 1, o + q):
-            n1 += v[j] * v[j]
-        worst = max(worst, math.sqrt(n1) - v[o])
-        o += q
-    if worst >= -1e-8:
-        o = 0
-        for q in dims:
-            v[o] += 1.0 + worst
-            o += q
-
-
-@njit(cache=True, error_model="numpy")
-def _nt_scaling(s, z, dims, wbar, eta):
-    """Nesterov-Todd scaling of each cone: W = eta (2 v v^T - J) with W z = W^-1 s.
-
-    (Vandenberghe, "The CVXOPT linear and quadratic cone program solvers", sec. 4.3):
-    wbar = (s/|s|_J + J z/|z|_J) / (2 gamma) is the scaled point lambda / |lambda|_J, and
-    v = (wbar + e) / sqrt(2 (wbar_0 + 1)) is halfway from e to it. ``wbar`` receives v.
+    Raises:
+        InputError: shapes that do not fit together, or cone dimensions not summing to m.
     """
-    o = 0
-    for k in range(len(dims)):
-        q = dims[k]
-        sn = math.sqrt(max(_jdot(s, s, o, q), 1e-300))
-        zn = math.sqrt(max(_jdot(z, z, o, q), 1e-300))
-        dot = 0.0
-        for j in range(o, o + q):
-            dot += s[j] * z[j]
-        gamma = math.sqrt(max((1.0 + dot / (sn * zn)) / 2.0, 1e-300))
-        w0 = (s[o] / sn + z[o] / zn) / (2.0 * gamma)
-        norm = math.sqrt(2.0 * (w0 + 1.0))
-        wbar[o] = (w0 + 1.0) / norm
-        for j in range(o + 1, o + q):
-            wbar[j] = (s[j] / sn - z[j] / zn) / (2.0 * gamma) / norm
-        eta[k] = math.sqrt(sn / zn)
-        o += q
+    P = np.asarray(P, dtype=float)
+    c = np.asarray(c, dtype=float)
+    G = np.atleast_2d(np.asarray(G, dtype=float))
+    dims = np.asarray(dims, dtype=np.int64).ravel()
+    m, d = G.shape
+    if d == 0 or P.shape != (d, d) or c.shape != (d,):
+        raise InputError(f"cone program: P {P.shape}, c {c.shape} and G {G.shape} do not fit (d >= 1)")
+    if (dims < 1).any() or int(dims.sum()) != m:
+        raise InputError(f"cone program: cone dimensions {dims.tolist()} must be >= 1 and sum to {m}")
+    return P, c, G, dims
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _apply_w(v, dims, wbar, eta, out, inverse):
-    """Out = W v (or W^-1 v) cone by cone."""
+def in_cones(S: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """(B,) whether each row of S (B, m) lies in every cone of K (t >= 0 and |v| <= t)."""
+    S = np.atleast_2d(np.asarray(S, dtype=float))
+    dims = np.asarray(dims, dtype=np.int64)
+    ok = np.ones(len(S), dtype=bool)
     o = 0
-    for k in range(len(dims)):
-        q = dims[k]
-        if inverse:
-            # W^-1 = (2 J wbar wbar^T J - J) / eta
-            d = wbar[o] * v[o]
-            for j in range(o + 1, o + q):
-                d -= wbar[j] * v[j]
-            out[o] = (2.0 * wbar[o] * d - v[o]) / eta[k]
-            for j in range(o + 1, o + q):
-                out[j] = (-2.0 * wbar[j] * d + v[j]) / eta[k]
+    for q, run in _runs(dims):  # runs of cones of one dimension, viewed as (B, n, q)
+        C = S[:, o : o + q * run].reshape(len(S), run, q)
+        t = C[:, :, 0]
+        inside = t >= 0.0
+        if q > 1:
+            inside &= np.einsum("bkj,bkj->bk", C[:, :, 1:], C[:, :, 1:]) <= t * t
+        ok &= inside.all(axis=1)
+        o += q * run
+    return ok
+
+
+def _runs(dims: np.ndarray) -> list[tuple[int, int]]:
+    """(dimension, count) of each run of equal consecutive cone dimensions."""
+    runs: list[tuple[int, int]] = []
+    for q in dims.tolist():
+        if runs and runs[-1][0] == q:
+            runs[-1] = (q, runs[-1][1] + 1)
         else:
-            d = 0.0
-            for j in range(o, o + q):
-                d += wbar[j] * v[j]
-            out[o] = eta[k] * (2.0 * wbar[o] * d - v[o])
-            for j in range(o + 1, o + q):
-                out[j] = eta[k] * (2.0 * wbar[j] * d + v[j])
-        o += q
+            runs.append((q, 1))
+    return runs
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _jordan(x, y, dims, out):
-    """Out = x o y (Jordan product, cone by cone)."""
-    o = 0
-    for q in dims:
-        d = 0.0
-        for j in range(o, o + q):
-            d += x[j] * y[j]
-        for j in range(o + 1, o + q):
-            out[j] = x[o] * y[j] + y[o] * x[j]
-        out[o] = d
-        o += q
+def _dense_csc(A: np.ndarray, upper: bool = False) -> sp.csc_matrix:
+    """A (or its upper triangle, for Clarabel's P) in CSC form, zeros kept as entries.
+
+    Built from its index arrays: about ten times faster than scipy's dense conversion.
+    """
+    m, d = A.shape
+    if upper:
+        cols, rows = np.nonzero(np.tri(d, dtype=bool))  # column by column, rows 0..j
+        counts = np.arange(1, d + 1)
+    else:
+        cols, rows = np.repeat(np.arange(d), m), np.tile(np.arange(m), d)
+        counts = np.full(d, m)
+    indptr = np.zeros(d + 1, dtype=np.int32)
+    np.cumsum(counts, out=indptr[1:])
+    return sp.csc_matrix((A[rows, cols], rows.astype(np.int32), indptr), shape=(m, d))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _jordan_div(lam, v, dims, out):
-    """Out = u solving lam o u = v (lam in the interior)."""
-    o = 0
-    for q in dims:
-        det = _jdot(lam, lam, o, q)
-        d = 0.0
-        for j in range(o + 1, o + q):
-            d += lam[j] * v[j]
-        u0 = (lam[o] * v[o] - d) / det
-        out[o] = u0
-        for j in range(o + 1, o + q):
-            out[j] = (v[j] - u0 * lam[j]) / lam[o]
-        o += q
+# ---- single problems: Clarabel ----
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _max_step(x, dx, dims):
-    """Largest alpha with x + alpha dx in K (x in the interior), capped at 1e300."""
-    best = 1e300
-    o = 0
+def _clarabel_settings(tol: float) -> clarabel.DefaultSettings:
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.max_iter = ITER_MAX
+    # presolve only drops rows with infinite bounds (ours have none) and forbids updating b
+    settings.presolve_enable = False
+    settings.tol_gap_abs = settings.tol_gap_rel = tol
+    settings.tol_feas = tol
+    settings.tol_infeas_abs = settings.tol_infeas_rel = tol
+    loose = max(SAFE_TOL, tol)
+    settings.reduced_tol_gap_abs = settings.reduced_tol_gap_rel = loose
+    settings.reduced_tol_feas = loose
+    settings.reduced_tol_infeas_abs = settings.reduced_tol_infeas_rel = loose
+    return settings
+
+
+def _clarabel_cones(dims: np.ndarray) -> list[Any]:
+    """Clarabel's cones for ours: runs of half-lines become one nonnegative cone."""
+    cones: list[Any] = []
+    run = 0
     for q in dims:
         if q == 1:
-            if dx[o] < 0:
-                best = min(best, -x[o] / dx[o])
-        else:
-            a = _jdot(dx, dx, o, q)
-            b = _jdot(x, dx, o, q)
-            c = _jdot(x, x, o, q)
-            # smallest positive root of a t^2 + 2 b t + c = 0 (c > 0)
-            if abs(a) < 1e-300:
-                if b < 0:
-                    best = min(best, -c / (2.0 * b))
-            else:
-                disc = b * b - a * c
-                if disc >= 0:
-                    r = math.sqrt(disc)
-                    t1 = (-b - r) / a
-                    t2 = (-b + r) / a
-                    lo, hi = min(t1, t2), max(t1, t2)
-                    if lo > 0:
-                        best = min(best, lo)
-                    elif hi > 0:
-                        best = min(best, hi)
-            if dx[o] < 0:  # the t component must stay positive too
-                best = min(best, -x[o] / dx[o])
-        o += q
-    return best
+            run += 1
+            continue
+        if run:
+            cones.append(clarabel.NonnegativeConeT(run))
+            run = 0
+        cones.append(clarabel.SecondOrderConeT(int(q)))
+    if run:
+        cones.append(clarabel.NonnegativeConeT(run))
+    return cones
 
 
-@njit(cache=True, error_model="numpy")
-def _factor(P, G, dims, wbar, eta, L, WG, col, out):
-    """WG = W^-1 G and the Cholesky factor L of P + (W^-1 G)^T (W^-1 G) (lower triangular).
+class ConeProgram:
+    """Clarabel, set up once for fixed P, c, G and cones, then solved for one h at a time.
 
-    The Gram form keeps the factorization accurate when W is badly scaled late in a run.
-    """
-    m, d = G.shape
-    for c in range(d):
-        for r in range(m):
-            col[r] = G[r, c]
-        _apply_w(col, dims, wbar, eta, out, True)
-        for r in range(m):
-            WG[r, c] = out[r]
-    trace = 0.0
-    for i in range(d):
-        for j in range(i + 1):
-            acc = P[i, j]
-            for r in range(m):
-                acc += WG[r, i] * WG[r, j]
-            L[i, j] = acc
-        trace += L[i, i]
-    reg = 1e-13 * trace / d + 1e-300
-    for j in range(d):
-        acc = L[j, j] + reg
-        for k in range(j):
-            acc -= L[j, k] * L[j, k]
-        if not acc > 0.0:
-            return False
-        L[j, j] = math.sqrt(acc)
-        for i in range(j + 1, d):
-            acc = L[i, j]
-            for k in range(j):
-                acc -= L[i, k] * L[j, k]
-            L[i, j] = acc / L[j, j]
-    return True
-
-
-@njit(cache=True, error_model="numpy")
-def _kkt_reduced(dims, wbar, eta, L, WG, r1, r2, dx, dz, t1, t2):
-    """Dx from (P + G^T W^-2 G) dx = r1 + (W^-1 G)^T W^-1 r2; dz = W^-1 (W^-1 G dx - W^-1 r2)."""
-    m, d = WG.shape
-    _apply_w(r2, dims, wbar, eta, t1, True)  # W^-1 r2
-    for i in range(d):
-        acc = r1[i]
-        for r in range(m):
-            acc += WG[r, i] * t1[r]
-        dx[i] = acc
-    for i in range(d):  # forward substitution
-        acc = dx[i]
-        for k in range(i):
-            acc -= L[i, k] * dx[k]
-        dx[i] = acc / L[i, i]
-    for i in range(d - 1, -1, -1):  # backward substitution
-        acc = dx[i]
-        for k in range(i + 1, d):
-            acc -= L[k, i] * dx[k]
-        dx[i] = acc / L[i, i]
-    for r in range(m):
-        acc = -t1[r]
-        for i in range(d):
-            acc += WG[r, i] * dx[i]
-        t2[r] = acc
-    _apply_w(t2, dims, wbar, eta, dz, True)
-
-
-@njit(cache=True, error_model="numpy")
-def _kkt(P, G, dims, wbar, eta, L, WG, refine, r1, r2, dx, dz, t1, t2, e1, e2, cx, cz):
-    """Solve [P G^T; G -W^2] [dx; dz] = [r1; r2], refined once against the full system if asked.
-
-    The reduced system squares the conditioning of the scaled constraints; late in a run a
-    refinement step keeps the residuals near machine precision.
-    """
-    m, d = G.shape
-    _kkt_reduced(dims, wbar, eta, L, WG, r1, r2, dx, dz, t1, t2)
-    if not refine:
-        return
-    for i in range(d):
-        acc = r1[i]
-        for k in range(d):
-            acc -= P[i, k] * dx[k]
-        for r in range(m):
-            acc -= G[r, i] * dz[r]
-        e1[i] = acc
-    _apply_w(dz, dims, wbar, eta, t1, False)
-    _apply_w(t1, dims, wbar, eta, t2, False)  # W^2 dz
-    for r in range(m):
-        acc = r2[r] + t2[r]
-        for i in range(d):
-            acc -= G[r, i] * dx[i]
-        e2[r] = acc
-    _kkt_reduced(dims, wbar, eta, L, WG, e1, e2, cx, cz, t1, t2)
-    for i in range(d):
-        dx[i] += cx[i]
-    for r in range(m):
-        dz[r] += cz[r]
-
-
-@njit(cache=True, error_model="numpy")
-def solve(P, c, G, h, dims, x, s, z, tol):
-    """Solve min 1/2 x.P x + c.x s.t. h - G x in K; write x, s, z; return (status, iterations).
+    Set-up (equilibration, the KKT matrix's symbolic factorization) happens once; each
+    :meth:`solve` only replaces b = h, which Clarabel allows since version 0.10.
 
     Args:
-        P: (d, d) symmetric positive semidefinite, with P + G^T G positive definite.
-        c: (d,) linear objective.
+        P: (d, d) symmetric positive semidefinite quadratic cost.
+        c: (d,) linear cost.
         G: (m, d) constraint matrix.
-        h: (m,) constraint offset.
-        dims: (k,) int64 cone dimensions summing to m.
-        x: (d,) output, the primal solution.
-        s: (m,) output, the slack h - G x.
-        z: (m,) output, the dual (for INFEASIBLE a certificate: z in K, G^T z = 0, h.z = -1).
-        tol: relative tolerance of the residuals and the gap (1e-9 for exact answers).
+        dims: (k,) cone dimensions summing to m.
+        tol: relative tolerance of the residuals, the gap and the certificates.
+
+    Raises:
+        InputError: shapes that do not fit together.
     """
-    m, d = G.shape
-    ncones = len(dims)
-    wbar = np.empty(m)
-    eta = np.empty(ncones)
-    L = np.zeros((d, d))
-    WG = np.empty((m, d))
-    t1 = np.empty(m)
-    t2 = np.empty(m)
-    lam = np.empty(m)
-    ds_rhs = np.empty(m)
-    r1 = np.empty(d)
-    r2 = np.empty(m)
-    x1 = np.empty(d)
-    z1 = np.empty(m)
-    x2 = np.empty(d)
-    z2 = np.empty(m)
-    dx = np.empty(d)
-    dz = np.empty(m)
-    dsv = np.empty(m)
-    dsa_s = np.empty(m)
-    dza_s = np.empty(m)
-    rx = np.empty(d)
-    rz = np.empty(m)
-    Px = np.empty(d)
-    k1 = np.empty(d)  # work space of the KKT refinement
-    k2 = np.empty(m)
-    k3 = np.empty(d)
-    k4 = np.empty(m)
-    best = np.empty(d)
-    best_res = 1e300
 
-    # start (Clarabel): one KKT solve with W = I, both slacks shifted into the cone
-    ones = np.ones(ncones)
-    for j in range(m):
-        wbar[j] = 0.0
-    o = 0
-    for k in range(ncones):
-        wbar[o] = 1.0  # v = e: W = 2 e e^T - J = I
-        o += dims[k]
-    if not _factor(P, G, dims, wbar, ones, L, WG, t1, t2):
-        return NUMERICAL, 0
-    for i in range(d):
-        r1[i] = -c[i]
-    for j in range(m):
-        r2[j] = h[j]
-    _kkt(P, G, dims, wbar, ones, L, WG, True, r1, r2, x, z, t1, t2, k1, k2, k3, k4)
-    for j in range(m):
-        s[j] = -z[j]
-    _shift_interior(s, dims)
-    _shift_interior(z, dims)
-    tau, kappa = 1.0, 1.0
-    hnorm = max(1.0, math.sqrt(np.sum(h * h)))
-    cnorm = max(1.0, math.sqrt(np.sum(c * c)))
+    def __init__(self, P: Any, c: Any, G: Any, dims: Any, tol: float = TOL):
+        P, c, G, dims = _check(P, c, G, dims)
+        self.m, self.d = G.shape
+        self._p_cols, self._p_rows = np.nonzero(np.tri(self.d, dtype=bool))  # as _dense_csc(upper)
+        self._settings = _clarabel_settings(tol)
+        self._retry = _clarabel_settings(RETRY_TOL) if tol < RETRY_TOL else None
+        self._solver = clarabel.DefaultSolver(
+            _dense_csc(P, upper=True),
+            c,
+            _dense_csc(G),
+            np.zeros(self.m),
+            _clarabel_cones(dims),
+            self._settings,
+        )
 
-    for it in range(ITER_MAX):
-        for i in range(d):
-            acc = 0.0
-            for k in range(d):
-                acc += P[i, k] * x[k]
-            Px[i] = acc
-        xPx = 0.0
-        cx = 0.0
-        for i in range(d):
-            xPx += x[i] * Px[i]
-            cx += c[i] * x[i]
-        for i in range(d):
-            acc = Px[i] + c[i] * tau
-            for r in range(m):
-                acc += G[r, i] * z[r]
-            rx[i] = acc
-        hz = 0.0
-        sz = 0.0
-        for r in range(m):
-            acc = s[r] - h[r] * tau
-            for i in range(d):
-                acc += G[r, i] * x[i]
-            rz[r] = acc
-            hz += h[r] * z[r]
-            sz += s[r] * z[r]
-        rt = kappa + cx + hz + xPx / tau
-        mu = (sz + tau * kappa) / (ncones + 1)
-        if it == 0:
-            mu0 = mu
-        pres = math.sqrt(np.sum(rz * rz)) / tau / hnorm
-        dres = math.sqrt(np.sum(rx * rx)) / tau / cnorm
-        pcost = 0.5 * xPx / (tau * tau) + cx / tau
-        dcost = -0.5 * xPx / (tau * tau) - hz / tau
-        gap = abs(pcost - dcost)
-        relgap = gap / max(1e-300, min(abs(pcost), abs(dcost)))
-        if not (math.isfinite(pres) and math.isfinite(dres) and math.isfinite(gap)):
-            break
-        worst = max(pres, dres, min(gap, relgap))
-        if worst < best_res:
-            best_res = worst
-            for i in range(d):
-                best[i] = x[i] / tau
-        if pres < tol and dres < tol and (gap < tol or relgap < tol):
-            for i in range(d):
-                x[i] /= tau
-            for r in range(m):
-                s[r] /= tau
-                z[r] /= tau
-            return OPTIMAL, it
-        if hz < 0:
-            gz = 0.0
-            for i in range(d):
-                acc = 0.0
-                for r in range(m):
-                    acc += G[r, i] * z[r]
-                gz += acc * acc
-            if math.sqrt(gz) / (-hz) < INF_TOL * cnorm:
-                for r in range(m):
-                    z[r] /= -hz
-                return INFEASIBLE, it
+    def solve(
+        self, h: np.ndarray, P: np.ndarray | None = None, c: np.ndarray | None = None, G: np.ndarray | None = None
+    ) -> tuple[int, np.ndarray, np.ndarray, int]:
+        """Solve for one constraint offset (and, if given, new values of P, c, G of the same shapes).
 
-        _nt_scaling(s, z, dims, wbar, eta)
-        _apply_w(z, dims, wbar, eta, lam, False)
-        if not _factor(P, G, dims, wbar, eta, L, WG, t1, t2):
-            break
-        refine = mu < REFINE_BELOW * mu0
-        # the tau direction: [P G^T; G -W^2] [x1; z1] = [-c; h]
-        for i in range(d):
-            r1[i] = -c[i]
-        for r in range(m):
-            r2[r] = h[r]
-        _kkt(P, G, dims, wbar, eta, L, WG, refine, r1, r2, x1, z1, t1, t2, k1, k2, k3, k4)
-        # c + 2 P xi, with xi = x / tau
-        denom = -kappa / tau - xPx / (tau * tau)
-        for i in range(d):
-            denom += (c[i] + 2.0 * Px[i] / tau) * x1[i]
-        for r in range(m):
-            denom += h[r] * z1[r]
+        Args:
+            h: (m,) constraint offset.
+            P: (d, d) a new quadratic cost, or None to keep it.
+            c: (d,) a new linear cost, or None.
+            G: (m, d) a new constraint matrix, or None.
 
-        dtau_a, dkap_a, sigma = 0.0, 0.0, 0.0
-        for phase in range(2):
-            _jordan(lam, lam, dims, t1)
-            if phase == 0:
-                for r in range(m):
-                    ds_rhs[r] = -t1[r]
-                dk = -kappa * tau
-                scale = 1.0
-            else:
-                _jordan(dsa_s, dza_s, dims, t2)
-                for r in range(m):
-                    ds_rhs[r] = -t1[r] - t2[r]
-                o = 0
-                for k in range(ncones):
-                    ds_rhs[o] += sigma * mu
-                    o += dims[k]
-                dk = -kappa * tau - dtau_a * dkap_a + sigma * mu
-                scale = 1.0 - sigma
-            _jordan_div(lam, ds_rhs, dims, t1)
-            _apply_w(t1, dims, wbar, eta, dsv, False)  # W (lam \ ds_rhs)
-            for i in range(d):
-                r1[i] = -scale * rx[i]
-            for r in range(m):
-                r2[r] = -scale * rz[r] - dsv[r]
-            _kkt(P, G, dims, wbar, eta, L, WG, refine, r1, r2, x2, z2, t1, t2, k1, k2, k3, k4)
-            num = -scale * rt - dk / tau
-            for i in range(d):
-                num -= (c[i] + 2.0 * Px[i] / tau) * x2[i]
-            for r in range(m):
-                num -= h[r] * z2[r]
-            dtau = num / denom
-            for i in range(d):
-                dx[i] = x2[i] + dtau * x1[i]
-            for r in range(m):
-                dz[r] = z2[r] + dtau * z1[r]
-            _apply_w(dz, dims, wbar, eta, t1, False)
-            _apply_w(t1, dims, wbar, eta, t2, False)
-            for r in range(m):
-                t1[r] = dsv[r] - t2[r]  # ds = W (lam \ ds_rhs) - W^2 dz
-            dkap = (dk - kappa * dtau) / tau
-            step = min(_max_step(s, t1, dims), _max_step(z, dz, dims))
-            if dtau < 0:
-                step = min(step, -tau / dtau)
-            if dkap < 0:
-                step = min(step, -kappa / dkap)
-            if phase == 0:
-                sigma = (1.0 - min(1.0, step)) ** 3
-                _apply_w(t1, dims, wbar, eta, dsa_s, True)
-                _apply_w(dz, dims, wbar, eta, dza_s, False)
-                dtau_a, dkap_a = dtau, dkap
-            else:
-                alpha = min(1.0, 0.99 * step)
-                for i in range(d):
-                    x[i] += alpha * dx[i]
-                for r in range(m):
-                    s[r] += alpha * t1[r]
-                    z[r] += alpha * dz[r]
-                tau += alpha * dtau
-                kappa += alpha * dkap
-        if not (tau > 0 and kappa > 0 and math.isfinite(tau)):
-            break
-    # stalled: the best iterate, if it is accurate enough to trust
-    for i in range(d):
-        x[i] = best[i]
-    if best_res < max(SAFE_TOL, tol):
-        return OPTIMAL, it
-    return NUMERICAL, it
-
-
-@njit(cache=True, error_model="numpy", parallel=True)
-def solve_many(P, c, G, H, dims, X, status, tol):
-    """Solve min 1/2 x.P x + c.x s.t. H[b] - G x in K for every row b of H (same P, c, G).
-
-    The problems are independent and split over the machine's cores.
-    """
-    B = H.shape[0]
-    m, d = G.shape
-    for b in prange(B):
-        x = np.empty(d)
-        s = np.empty(m)
-        z = np.empty(m)
-        st, _ = solve(P, c, G, H[b], dims, x, s, z, tol)
-        status[b] = st
-        for i in range(d):
-            X[b, i] = x[i]
-
-
-@njit(cache=True, error_model="numpy")
-def in_cones(S, dims, out):
-    """out[b] = whether row b of S lies in every cone of K."""
-    for b in range(S.shape[0]):
-        ok = True
-        o = 0
-        for q in dims:
-            n1 = 0.0
-            for j in range(o + 1, o + q):
-                n1 += S[b, j] * S[b, j]
-            if S[b, o] < 0.0 or n1 > S[b, o] * S[b, o]:
-                ok = False
-                break
-            o += q
-        out[b] = ok
-
-
-def _f64(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.float64)
+        Returns:
+            (status, x (d,), z (m,), iterations). x is NaN unless OPTIMAL; z is the dual, and
+            when INFEASIBLE the certificate z in K, G^T z = 0, h.z = -1.
+        """
+        h = np.ascontiguousarray(h, dtype=float)
+        changes: dict[str, Any] = {"b": h}
+        if P is not None:
+            changes["P"] = np.asarray(P, dtype=float)[self._p_rows, self._p_cols]
+        if c is not None:
+            changes["q"] = np.ascontiguousarray(c, dtype=float)
+        if G is not None:
+            changes["A"] = np.asarray(G, dtype=float).T.ravel()  # column by column, as _dense_csc
+        self._solver.update(**changes)
+        sol = self._solver.solve()
+        status = _FROM_CLARABEL.get(sol.status, NUMERICAL)
+        if status in (NUMERICAL, MAX_ITERATIONS) and self._retry is not None:
+            # its last iterations lost accuracy before reaching tol: settle for RETRY_TOL
+            self._solver.update(settings=self._retry)
+            sol = self._solver.solve()
+            status = _FROM_CLARABEL.get(sol.status, NUMERICAL)
+            self._solver.update(settings=self._settings)
+        x = np.array(sol.x)
+        z = np.array(sol.z)
+        if status == INFEASIBLE:
+            z /= -(h @ z)
+        if status != OPTIMAL:
+            x[:] = math.nan
+        return status, x, z, int(sol.iterations)
 
 
 def solve_one(
     P: np.ndarray, c: np.ndarray, G: np.ndarray, h: np.ndarray, dims: np.ndarray, tol: float = TOL
 ) -> tuple[int, np.ndarray, np.ndarray, int]:
-    """Solve one problem; return (status, x, z, iterations)."""
-    m, d = G.shape
-    x, s, z = np.empty(d), np.empty(m), np.empty(m)
-    st, it = solve(
-        _f64(P), _f64(c), _f64(G), _f64(h), np.ascontiguousarray(dims, dtype=np.int64), x, s, z, tol
-    )
-    return int(st), x, z, int(it)
+    """Solve one problem with Clarabel; return (status, x, z, iterations) as ConeProgram.solve."""
+    return ConeProgram(P, c, G, dims, tol).solve(h)
+
+
+# ---- batches: the vectorized interior-point method ----
+#
+# Arrays carry the batch on their last axis: x (d, B), the slack and dual stacked as
+# sz (2, m, B). The rows of G and h are permuted so that the cones of one dimension q form
+# a block, viewed as (n, q, B): a few numpy calls then treat every cone of every problem.
+# Small per-problem products are einsum calls (about twice as fast as broadcasting).
+
+_TINY = 1e-300  # floor under square roots and divisions of quantities that are >= 0
+_INTERIOR = 1e-8  # the start is shifted into K unless this far inside
+_REG = 1e-13  # diagonal regularization of the reduced KKT matrix, relative to its trace
+_REFINE_BELOW = 1e-5  # KKT solves are refined once mu fell below this share of its start
+_REFINE_STEPS = 2  # refinement steps: with one the last iterations may stall
+_STEP_FRACTION = 0.99  # of the step to the cone boundary
+_STALL = 5  # iterations without a better iterate that count as a stall
+_CHUNK = 8192  # problems per pass: larger batches fall out of the cache
+
+
+class _Layout:
+    """The cones grouped by dimension: ``groups`` holds (q, first row, count) per block."""
+
+    def __init__(self, dims: np.ndarray):
+        starts = np.concatenate([[0], np.cumsum(dims)[:-1]])
+        perm, groups, o = [], [], 0
+        for q in np.unique(dims):
+            heads = starts[dims == q]
+            perm.append((heads[:, None] + np.arange(q)).ravel())
+            groups.append((int(q), o, len(heads)))
+            o += int(q) * len(heads)
+        self.perm = np.concatenate(perm)
+        self.groups = groups
+        self.count = len(dims)
+
+    def blocks(self, v: np.ndarray) -> list[np.ndarray]:
+        """Views (..., n, q, B) of v (..., m, B), one per block."""
+        shape = v.shape
+        if len(self.groups) == 1:  # the usual case: one dimension for all cones
+            q, _, n = self.groups[0]
+            return [v.reshape(shape[:-2] + (n, q, shape[-1]))]
+        return [v[..., o : o + n * q, :].reshape(shape[:-2] + (n, q, shape[-1])) for q, o, n in self.groups]
+
+
+class _Scaling:
+    """The Nesterov-Todd scaling W of every cone and problem, and lambda = W z = W^-1 s.
+
+    Per cone W = eta (2 v v^T - J) with v the point halfway from e to the scaling point
+    (Vandenberghe, sec. 4.3), so W^-1 u = (2 Jv (Jv.u) - J u) / eta. With s = sn s', z = zn z'
+    (unit J-norm) and gamma^2 = (1 + s'.z') / 2: lambda = sqrt(sn zn) (gamma, ((gamma + z'_0) s'_1
+    + (gamma + s'_0) z'_1) / (s'_0 + z'_0 + 2 gamma)) and det lambda = sn zn.
+    """
+
+    def __init__(self, layout: _Layout, sz: np.ndarray):
+        self.layout = layout
+        self.B = sz.shape[-1]
+        self.inverse, self.scaled = [], []
+        self.lam = np.empty(sz.shape[1:])
+        for V, lam in zip(layout.blocks(sz), layout.blocks(self.lam)):
+            V1 = V[:, :, 1:]
+            norm = np.sqrt(np.maximum(V[:, :, 0] ** 2 - np.einsum("knqb,knqb->knb", V1, V1), _TINY))
+            sn, zn = norm
+            sb, zb = V / norm[:, :, None]
+            gamma = np.sqrt(np.maximum(0.5 + 0.5 * np.einsum("nqb,nqb->nb", sb, zb), _TINY))
+            sum0 = sb[:, 0] + zb[:, 0]
+            v0 = np.sqrt(0.25 * sum0 / gamma + 0.5)
+            Jv = np.empty_like(sb)
+            Jv[:, 0] = v0
+            np.multiply(zb[:, 1:] - sb[:, 1:], (0.25 / (gamma * v0))[:, None], out=Jv[:, 1:])
+            ieta = np.sqrt(zn / sn)
+            eJ = np.empty_like(Jv)  # J / eta spelled out, so that no operand broadcasts along B
+            eJ[:, 0] = ieta
+            eJ[:, 1:] = -ieta[:, None]
+            self.inverse.append((Jv, (2.0 * ieta)[:, None] * Jv, eJ))
+            root = np.sqrt(sn * zn)
+            k = root / (sum0 + 2.0 * gamma)
+            lam[:, 0] = root * gamma
+            np.multiply(sb[:, 1:], ((gamma + zb[:, 0]) * k)[:, None], out=lam[:, 1:])
+            lam[:, 1:] += zb[:, 1:] * ((gamma + sb[:, 0]) * k)[:, None]
+            # p = lambda^(-1/2) = J lambda^(1/2) / sqrt(det lambda), lambda^(1/2) = (a, lambda_1 / 2a)
+            a = np.sqrt(0.5 * (lam[:, 0] + root))
+            iroot = 1.0 / root
+            p = np.empty_like(Jv)
+            p[:, 0] = a * iroot
+            np.multiply(lam[:, 1:], (-0.5 * iroot / a)[:, None], out=p[:, 1:])
+            self.scaled.append((p, 2.0 * p[:, 0], iroot, iroot * iroot, 1.0 / lam[:, 0]))
+
+    def inv(self, V: np.ndarray) -> np.ndarray:
+        """W^-1 V for V (..., m, B)."""
+        out = np.empty_like(V)
+        for Vg, Og, (Jv, a, eJ) in zip(self.layout.blocks(V), self.layout.blocks(out), self.inverse):
+            np.multiply(a, np.einsum("nqb,...nqb->...nb", Jv, Vg)[..., None, :], out=Og)
+            Og -= eJ * Vg
+        return out
+
+    def inv_columns(self, Gt: np.ndarray) -> np.ndarray:
+        """W^-1 G as (d, m, B), from Gt = G^T (d, m)."""
+        d, m = Gt.shape
+        out = np.empty((d, m, self.B))
+        for (q, o, n), Og, (Jv, a, eJ) in zip(self.layout.groups, self.layout.blocks(out), self.inverse):
+            Gg = Gt[:, o : o + n * q].reshape(d, n, q)
+            np.multiply(a, np.einsum("nqb,inq->inb", Jv, Gg)[:, :, None], out=Og)
+            Og -= np.einsum("nqb,inq->inqb", eJ, Gg)
+        return out
+
+    def rate(self, D: np.ndarray) -> np.ndarray:
+        """(B,) the inverse of the longest step keeping lambda + alpha D[i] in K (i = 0, 1).
+
+        In the scaled space the slack's and the dual's steps both start from lambda; lambda +
+        a D is in K while e + a y is, y = P_p D (P_p = 2 p p^T - det(p) J, det p = 1 / sqrt(det
+        lambda)), whose smallest eigenvalue is 1 + a (y_0 - |y_1|), |y_1|^2 = y_0^2 - det y.
+        """
+        worst = np.zeros(self.B)
+        for Dg, (p, p0x2, iroot, idet, _) in zip(self.layout.blocks(D), self.scaled):
+            D0, D1 = Dg[:, :, 0], Dg[:, :, 1:]
+            y0 = p0x2 * np.einsum("knqb,nqb->knb", Dg, p) - iroot * D0
+            det = D0 * D0 - np.einsum("knqb,knqb->knb", D1, D1)
+            r = np.sqrt(np.maximum(y0 * y0 - idet * det, 0.0)) - y0
+            np.maximum(worst, r.reshape(-1, self.B).max(axis=0), out=worst)
+        return worst
+
+    def centered(self, D: np.ndarray, smu: np.ndarray) -> np.ndarray:
+        """The u (m, B) with lambda o u = sigma mu e - lambda o lambda - Ds o Dz, D = (Ds, Dz).
+
+        o is the Jordan product; u is the scaled slack step of the combined direction before
+        its dual part is taken off. D is (2, m, B), smu (B,).
+        """
+        out = np.empty_like(self.lam)
+        blocks = self.layout.blocks
+        parts = zip(blocks(self.lam), blocks(D), blocks(out), self.scaled)
+        for L, (Ds, Dz), U, (_, _, _, idet, il0) in parts:
+            L0, L1 = L[:, 0], L[:, 1:]
+            r0 = smu - np.einsum("nqb,nqb->nb", L, L) - np.einsum("nqb,nqb->nb", Ds, Dz)
+            r1 = (-2.0 * L0)[:, None] * L1
+            r1 -= Ds[:, :1] * Dz[:, 1:]
+            r1 -= Dz[:, :1] * Ds[:, 1:]
+            u0 = (L0 * r0 - np.einsum("nqb,nqb->nb", L1, r1)) * idet
+            U[:, 0] = u0
+            r1 -= u0[:, None] * L1
+            np.multiply(r1, il0[:, None], out=U[:, 1:])
+        return out
+
+
+def _shift_interior(sz: np.ndarray, layout: _Layout) -> None:
+    """Move each problem's slack and dual (2, m, B) into the interior of K, adding a multiple of e."""
+    worst = np.full(sz.shape[::2], -np.inf)
+    for g in layout.blocks(sz):
+        far = np.sqrt(np.einsum("knqb,knqb->knb", g[:, :, 1:], g[:, :, 1:])) - g[:, :, 0]
+        np.maximum(worst, far.max(axis=1), out=worst)
+    shift = (1.0 + worst) * (worst >= -_INTERIOR)
+    for g in layout.blocks(sz):
+        g[:, :, 0] += shift[:, None]
+
+
+def _spd_inverse(K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverses of the symmetric positive definite K (d, d, B), and which were (B,).
+
+    Gauss-Jordan elimination without pivoting, which is stable for such matrices.
+    """
+    d, _, B = K.shape
+    A = np.zeros((d, 2 * d, B))
+    A[:, :d] = K
+    for i in range(d):
+        A[i, d + i] = 1.0
+    ok = np.ones(B, dtype=bool)
+    for k in range(d):
+        # columns left of k are unit vectors already, right of d + k still zero
+        cols = slice(k, d + k + 1)
+        pivot = A[k, k].copy()
+        positive = pivot > 0.0
+        ok &= positive
+        pivot[~positive] = 1.0
+        A[k, cols] /= pivot
+        f = A[:, k].copy()
+        f[k] = 0.0
+        A[:, cols] -= f[:, None] * A[k, cols][None]
+    return A[:, d:], ok
+
+
+class _KKT:
+    """[P G^T; G -W^2] [dx; dz] = [r1; r2] for every problem, in scaled form.
+
+    With WG = W^-1 G, Dz = W dz and r2s = W^-1 r2: (P + WG^T WG) dx = r1 + WG^T r2s and
+    Dz = WG dx - r2s. The d x d matrix is inverted once per iteration.
+    """
+
+    def __init__(self, P: np.ndarray, WG: np.ndarray):
+        d = P.shape[0]
+        self.P, self.WG = P, WG
+        K = np.einsum("imb,jmb->ijb", WG, WG)
+        K += P[:, :, None]
+        reg = np.einsum("iib->b", K)
+        reg *= _REG / d
+        reg += _TINY
+        for i in range(d):
+            K[i, i] += reg
+        self.Kinv, self.ok = _spd_inverse(K)
+
+    def solve(self, r1: np.ndarray, r2s: np.ndarray, refine: int) -> tuple[np.ndarray, np.ndarray]:
+        """(dx (d, B), Dz (m, B)) for r1 (d, B) and r2s (m, B).
+
+        Refinement corrects the first block row, the only one the inverse leaves inexact.
+        """
+        WG, Kinv = self.WG, self.Kinv
+        dx = np.einsum("ijb,jb->ib", Kinv, r1 + np.einsum("imb,mb->ib", WG, r2s))
+        Dz = np.einsum("imb,ib->mb", WG, dx)
+        Dz -= r2s
+        for _ in range(refine):
+            e1 = r1 - self.P @ dx - np.einsum("imb,mb->ib", WG, Dz)
+            cx = np.einsum("ijb,jb->ib", Kinv, e1)
+            dx += cx
+            Dz += np.einsum("imb,ib->mb", WG, cx)
+        return dx, Dz
 
 
 def solve_batch(
     P: np.ndarray, c: np.ndarray, G: np.ndarray, H: np.ndarray, dims: np.ndarray, tol: float = TOL
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Solve a batch sharing P, c, G, with one h per row of H; return (status, X)."""
-    B = H.shape[0]
-    X = np.empty((B, G.shape[1]))
-    status = np.empty(B, dtype=np.int64)
-    solve_many(_f64(P), _f64(c), _f64(G), _f64(H), np.ascontiguousarray(dims, dtype=np.int64), X, status, tol)
+    """Solve the problems sharing P, c, G and the cones, one per row h of H.
+
+    Args:
+        P: (d, d) symmetric positive semidefinite, with P + G^T G positive definite.
+        c: (d,) linear cost.
+        G: (m, d) constraint matrix.
+        H: (B, m) constraint offsets.
+        dims: (k,) cone dimensions summing to m.
+        tol: relative tolerance of the residuals and the gap.
+
+    Returns:
+        (status (B,), X (B, d)); rows of X that are not OPTIMAL are NaN. Unbounded problems
+        end as MAX_ITERATIONS or NUMERICAL: only Clarabel tells them apart.
+
+    Raises:
+        InputError: shapes that do not fit together.
+    """
+    P, c, G, dims = _check(P, c, G, dims)
+    H = np.atleast_2d(np.asarray(H, dtype=float))
+    if H.ndim != 2 or H.shape[1] != G.shape[0]:
+        raise InputError(f"cone program: H {H.shape} needs {G.shape[0]} columns")
+    layout = _Layout(dims)
+    Gp = np.ascontiguousarray(G[layout.perm])
+    B = len(H)
+    status = np.full(B, NUMERICAL, dtype=np.int64)
+    X = np.full((B, G.shape[1]), math.nan)
+    size = -(-B // -(-B // _CHUNK)) if B else 1  # equal chunks of at most _CHUNK problems
+    with np.errstate(all="ignore"):  # diverging problems run into inf and nan, then drop out
+        for start in range(0, B, size):
+            rows = slice(start, min(B, start + size))
+            Ht = np.ascontiguousarray(H[rows][:, layout.perm].T)
+            status[rows], X[rows] = _ipm(P, c, Gp, Ht, layout, tol)
+    return status, X
+
+
+def _ipm(
+    P: np.ndarray, c: np.ndarray, G: np.ndarray, H: np.ndarray, layout: _Layout, tol: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The interior-point iterations for the problems of H (m, B) (rows in layout order)."""
+    m, d = G.shape
+    B = H.shape[1]
+    Gt = np.ascontiguousarray(G.T)
+    status = np.full(B, NUMERICAL, dtype=np.int64)
+    X = np.full((B, d), math.nan)
+    idx = np.arange(B)  # which problem each column still holds
+    # start (Clarabel's): the KKT solution with W = I, both slacks shifted into K
+    K0 = P + Gt @ G
+    K0[np.diag_indices(d)] += _REG * np.trace(K0) / d + _TINY
+    x = np.linalg.solve(K0, Gt @ H - c[:, None])
+    sz = np.empty((2, m, B))  # slack s and dual z
+    np.subtract(H, G @ x, out=sz[0])
+    np.negative(sz[0], out=sz[1])
+    _shift_interior(sz, layout)
+    tau, kappa = np.ones(B), np.ones(B)
+    hnorm = np.maximum(1.0, np.sqrt(np.einsum("mb,mb->b", H, H)))
+    cnorm = max(1.0, float(np.linalg.norm(c)))
+    cc = np.broadcast_to(c[:, None], (d, B))
+    best = np.zeros((d, B))  # the most accurate iterate so far, and its accuracy
+    best_res = np.full(B, np.inf)
+    since = np.zeros(B, dtype=np.int64)  # iterations since best improved
+    mu0 = None
+    broken = np.zeros(B, dtype=bool)
+    safe = max(SAFE_TOL, tol)
+    gnorm2 = float((G * G).sum())
+    for _ in range(ITER_MAX):
+        s, z = sz
+        Px = P @ x
+        Gtz = Gt @ z
+        xPx = np.einsum("ib,ib->b", x, Px)
+        hz = np.einsum("mb,mb->b", H, z)
+        cx = c @ x
+        rx = Px + Gtz
+        rx += c[:, None] * tau
+        rz = s - H * tau
+        rz += G @ x
+        rt = kappa + cx + hz + xPx / tau
+        mu = (np.einsum("mb,mb->b", s, z) + tau * kappa) / (layout.count + 1)
+        if mu0 is None:
+            mu0 = mu
+        itau = 1.0 / tau
+        pres = np.sqrt(np.einsum("mb,mb->b", rz, rz)) * itau / hnorm
+        dres = np.sqrt(np.einsum("ib,ib->b", rx, rx)) * (itau / cnorm)
+        pcost = (0.5 * xPx * itau + cx) * itau
+        dcost = (-0.5 * xPx * itau - hz) * itau
+        gap = np.abs(pcost - dcost)
+        relgap = gap / np.maximum(_TINY, np.minimum(np.abs(pcost), np.abs(dcost)))
+        worst = np.maximum(np.maximum(pres, dres), np.minimum(gap, relgap))
+        ok = ~broken
+        better = ok & (worst < best_res)  # nan compares False
+        since += 1
+        since *= ~better
+        np.copyto(best_res, worst, where=better)
+        np.copyto(best, x * itau, where=better)
+        conv = ok & (worst < tol)
+        # z certifies infeasibility with |G^T z| <= tol |G| |z|: it is exact for a G changed by tol
+        certified = np.einsum("ib,ib->b", Gtz, Gtz) <= tol**2 * gnorm2 * np.einsum("mb,mb->b", z, z)
+        infeas = ok & ~conv & (hz < 0) & certified
+        # at the accuracy floor: the best iterate is good enough and no longer improves
+        stuck = (since >= _STALL) & (best_res < safe)
+        stall = ~conv & ~infeas & (broken | ~np.isfinite(worst) | stuck)
+        done = conv | infeas | stall
+        if done.any():
+            status[idx[conv]] = OPTIMAL
+            X[idx[conv]] = (x[:, conv] * itau[conv]).T
+            status[idx[infeas]] = INFEASIBLE
+            good = stall & (best_res < safe)
+            status[idx[good]] = OPTIMAL
+            X[idx[good]] = best[:, good].T
+            keep = ~done
+            if not keep.any():
+                return status, X
+            x, H, best, rx, rz, Px = (a[:, keep] for a in (x, H, best, rx, rz, Px))
+            sz = sz[:, :, keep]
+            tau, kappa, hnorm, best_res, since, idx, mu0, rt, mu, xPx, itau = (
+                a[keep] for a in (tau, kappa, hnorm, best_res, since, idx, mu0, rt, mu, xPx, itau)
+            )
+            cc = cc[:, keep]
+        n = x.shape[1]
+        W = _Scaling(layout, sz)
+        lam = W.lam
+        kkt = _KKT(P, W.inv_columns(Gt))
+        refine = _REFINE_STEPS if (mu < _REFINE_BELOW * mu0).any() else 0
+        hr = np.empty((2, m, n))
+        hr[0] = H
+        hr[1] = rz
+        hs, rzs = W.inv(hr)  # W^-1 h, W^-1 rz
+        # the tau direction: rhs (-c, h)
+        x1, Dz1 = kkt.solve(-cc, hs, refine)
+        cP = Px * (2.0 * itau)
+        cP += cc
+        denom = np.einsum("ib,ib->b", cP, x1) + np.einsum("mb,mb->b", hs, Dz1) - (kappa + xPx * itau) * itau
+        # affine direction: rhs (-rx, s - rz); sigma from how far it gets
+        dxa, Dza = kkt.solve(-rx, lam - rzs, refine)
+        dtau = (kappa - rt - np.einsum("ib,ib->b", cP, dxa) - np.einsum("mb,mb->b", hs, Dza)) / denom
+        dkap_a = -kappa * (1.0 + dtau * itau)
+        D = np.empty((2, m, n))  # scaled slack and dual steps
+        np.multiply(dtau, Dz1, out=D[1])
+        D[1] += Dza
+        np.subtract(-lam, D[1], out=D[0])
+        rate = np.maximum(W.rate(D), np.maximum(-dtau * itau, -dkap_a / kappa))
+        sigma = (1.0 - 1.0 / np.maximum(rate, 1.0)) ** 3  # (1 - min(1, step))^3
+        # combined step: centering plus Mehrotra's second-order correction
+        t1 = W.centered(D, sigma * mu)
+        dk = -kappa * tau - dtau * dkap_a + sigma * mu
+        scale = 1.0 - sigma
+        r2s = rzs * -scale
+        r2s -= t1
+        dx2, Dz2 = kkt.solve(rx * -scale, r2s, refine)
+        dtau = -scale * rt - dk * itau - np.einsum("ib,ib->b", cP, dx2) - np.einsum("mb,mb->b", hs, Dz2)
+        dtau /= denom
+        dx2 += dtau * x1
+        dkap = (dk - kappa * dtau) * itau
+        np.multiply(dtau, Dz1, out=D[1])
+        D[1] += Dz2
+        np.subtract(t1, D[1], out=D[0])
+        rate = np.maximum(np.maximum(W.rate(D), 0.0), np.maximum(-dtau * itau, -dkap / kappa))
+        alpha = np.minimum(1.0, _STEP_FRACTION / rate)
+        x += alpha * dx2
+        step = np.empty((2, m, n))
+        step[0] = H * dtau  # the slack from the primal row, whose residual then stays exact
+        step[0] -= rz * scale
+        step[0] -= G @ dx2
+        step[1] = W.inv(D[1])
+        step *= alpha
+        sz += step
+        tau += alpha * dtau
+        kappa += alpha * dkap
+        broken = ~kkt.ok | ~((tau > 0) & (kappa > 0) & np.isfinite(tau))
+    good = best_res < safe
+    status[idx] = np.where(good, OPTIMAL, MAX_ITERATIONS)
+    X[idx[good]] = best[:, good].T
     return status, X

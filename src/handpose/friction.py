@@ -43,6 +43,7 @@ cone is scaled so that the solver's tolerance is relative to its normal force, w
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -65,8 +66,10 @@ CAP_DIRECTIONS = 400  # extra directions in the feasible cap when it is small
 SMALL_CAP = 0.05  # below this feasible share of the sweep, the cap is sampled densely
 LITTLE_FRICTION = 0.1  # contacts below this mu also get the frictionless limit's directions
 LIMIT_DIRECTIONS = 360  # directions of that limit when it is a plane
-STARTS = 8  # local minima of the sweep refined
+STARTS = 8  # local minima of the sweep refined, at most
+PRUNE = 1.25  # a local minimum of the sweep this many times the best refined value is not refined
 MM_ITERATIONS = 60
+EXTRAPOLATIONS = 6  # doublings of a refinement step tried along itself
 MARGIN_RANGE = (1.0, 100.0)  # friction safety factor S
 MIN_NORMAL_WEIGHTS = 1000.0  # largest squeeze, in object weights
 
@@ -323,6 +326,11 @@ class FrictionModel:
                 dims.append(1 + ru)
         return Sw, Sy, np.array(dims, dtype=np.int64)
 
+    @functools.cached_property
+    def _program(self) -> _socp.ConeProgram:
+        """Clarabel set up once for the fixed-posture program: only h(u) changes."""
+        return _socp.ConeProgram(self._P, self._c, self._G, self.rows.dims)
+
     # ---- fixed posture ----
     def _base_cost(self, U: np.ndarray) -> np.ndarray:
         return ((U @ self.Phi_e.T) ** 2).sum(axis=1)
@@ -332,12 +340,15 @@ class FrictionModel:
         U = np.atleast_2d(np.asarray(U, dtype=float))
         B = len(U)
         H = self.rows.h(U)
-        inside = in_cones(H, self.rows.dims)  # the minimum-norm forces already hold
+        inside = _socp.in_cones(H, self.rows.dims)  # the minimum-norm forces already hold
         Y = np.zeros((B, self.free_dims))
         feasible = inside.copy()
         rest = np.flatnonzero(~inside)
         if self.free_dims and len(rest):
             status, Yr = _socp.solve_batch(self._P, self._c, self._G, H[rest], self.rows.dims, accuracy)
+            for j in np.flatnonzero((status != _socp.OPTIMAL) & (status != _socp.INFEASIBLE)):
+                # the batch solver gave up (narrow cones, badly scaled): Clarabel decides
+                status[j], Yr[j], _, _ = self._program.solve(H[rest[j]])
             feasible[rest] = status == _socp.OPTIMAL
             Y[rest] = np.where(feasible[rest, None], Yr, 0.0)
         cost = np.where(feasible, (self._base_cost(U) + (Y * Y).sum(axis=1)) * self.Mg**2, np.inf)
@@ -363,11 +374,11 @@ class FrictionModel:
         if np.linalg.norm(u - self.Qu @ (self.Qu.T @ u)) > tol.cone_solve:
             return ForceSolution(False, readonly(u), None, None, None)
         h = self.rows.h(u[None])[0]
-        inside = bool(in_cones(h[None], self.rows.dims)[0])
+        inside = bool(_socp.in_cones(h[None], self.rows.dims)[0])
         if self.free_dims == 0 or inside:
             ok, y = inside, np.zeros(self.free_dims)
         else:
-            status, y, _, _ = _socp.solve_one(self._P, self._c, self._G, h, self.rows.dims)
+            status, y, _, _ = self._program.solve(h)
             ok = status == _socp.OPTIMAL
         if not ok:
             return ForceSolution(False, readonly(u), None, None, None)
@@ -377,6 +388,26 @@ class FrictionModel:
         cost = float(self.Mg**2 * (base @ base + y @ y))
         return ForceSolution(True, readonly(u), cost, readonly(f.reshape(-1, 3)), readonly(a))
 
+    @functools.cached_property
+    def _tangent(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, _socp.ConeProgram]:
+        """The tangent-plane program's fixed parts: cost map, rows, offsets, a set-up solver.
+
+        With torque limits, on the plane omega . w = 1 the limits hold as constants, and a
+        point w that keeps them keeps them at w / |w| too (its torques shrink by 1 / |w| <= 1
+        with gravity's share), so each step still cannot increase V.
+        """
+        A_u = self.Phi_e @ self.Qu  # cost = |A_u w|^2 + |y|^2
+        Sw, Sy, dims = self._homogeneous_rows(self.Qu.shape[1])
+        s0 = np.zeros(len(Sw))
+        if self.torques is not None:
+            Tu, Ty, t0 = self._torque_rows()
+            Sw, Sy = np.vstack([Sw, Tu @ self.Qu]), np.vstack([Sy, Ty])
+            s0 = np.concatenate([s0, t0])
+            dims = np.concatenate([dims, np.ones(len(t0), dtype=np.int64)])
+        n = Sw.shape[1] - 1 + self.free_dims  # (t, y)
+        program = _socp.ConeProgram(np.eye(n), np.zeros(n), np.ones((len(Sw), n)), dims)
+        return A_u, Sw, Sy, s0, program
+
     def tangent_step(self, omega: np.ndarray) -> tuple[np.ndarray | None, float]:
         """Minimize V over the tangent plane at omega (allowed-direction coordinates).
 
@@ -385,17 +416,7 @@ class FrictionModel:
         V(w / |w|) = V(w) / |w|^2 in units of (Mg)^2, or (None, inf) when the plane holds
         no feasible point.
         """
-        A_u = self.Phi_e @ self.Qu  # cost = |A_u w|^2 + |y|^2
-        Sw, Sy, dims = self._homogeneous_rows(self.Qu.shape[1])
-        s0 = np.zeros(len(Sw))
-        if self.torques is not None:
-            # on the plane omega . w = 1: the limits hold as constants there, and a point w
-            # that keeps them keeps them at w / |w| too (its torques shrink by 1 / |w| <= 1
-            # with gravity's share), so each step still cannot increase V
-            Tu, Ty, t0 = self._torque_rows()
-            Sw, Sy = np.vstack([Sw, Tu @ self.Qu]), np.vstack([Sy, Ty])
-            s0 = np.concatenate([s0, t0])
-            dims = np.concatenate([dims, np.ones(len(t0), dtype=np.int64)])
+        A_u, Sw, Sy, s0, program = self._tangent
         B = _tangent_basis(omega)
         nt, k = B.shape[1], self.free_dims
         AB = A_u @ B
@@ -405,7 +426,7 @@ class FrictionModel:
         c = np.zeros(nt + k)
         c[:nt] = 2.0 * AB.T @ (A_u @ omega)
         G = -np.hstack([Sw @ B, Sy])
-        status, x, _, _ = _socp.solve_one(P, c, G, Sw @ omega + s0, dims)
+        status, x, _, _ = program.solve(Sw @ omega + s0, P, c, G)
         if status != _socp.OPTIMAL:
             return None, math.inf
         w = omega + B @ x[:nt]
@@ -454,37 +475,29 @@ class FrictionModel:
         if self.free_dims == 0:
             return -math.inf
         C, dims = self._cone_block()
-        return _margin(C @ self.Fy, np.zeros((len(C), 0)), np.array(dims, dtype=np.int64))[0]
+        found = _margin(C @ self.Fy, np.zeros((len(C), 0)), np.array(dims, dtype=np.int64))
+        return math.nan if found is None else found[0]
 
     def posture_margin(self) -> tuple[float, np.ndarray | None]:
         """Largest margin over all (u, a) with |(u, a)| <= 1, and its direction.
 
         Positive: some postures are strictly feasible, the squeeze included (the direction
-        is one of them).
+        is one of them). NaN when the program did not converge (cones so narrow that it is
+        badly conditioned): then the sweep decides.
         """
         ru = self.Qu.shape[1]
         if ru == 0:
             return -math.inf, None
         Sw, Sy, dims = self._homogeneous_rows(ru)
-        margin, wy = _margin(Sy, Sw, dims)
+        found = _margin(Sy, Sw, dims)
+        if found is None:
+            return math.nan, None
+        margin, wy = found
         omega = wy[:ru]
         if np.linalg.norm(omega) < tol.rank:
             return margin, None
         u = self.Qu @ omega
         return margin, u / np.linalg.norm(u)
-
-
-def in_cones(S: np.ndarray, dims: np.ndarray) -> np.ndarray:
-    """(B,) whether each row of S (B, m) lies in every cone of ``dims``."""
-    ok = np.ones(len(S), dtype=bool)
-    o = 0
-    for q in dims:
-        t = S[:, o]
-        ok &= t >= 0
-        if q > 1:
-            ok &= np.einsum("ij,ij->i", S[:, o + 1 : o + q], S[:, o + 1 : o + q]) <= t * t
-        o += q
-    return ok
 
 
 def eliminate(E_f: np.ndarray, Phi: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -518,10 +531,11 @@ def _null_space(M: np.ndarray) -> np.ndarray:
     return vt[rank:].T
 
 
-def _margin(Cy: np.ndarray, Cw: np.ndarray, dims: np.ndarray) -> tuple[float, np.ndarray]:
+def _margin(Cy: np.ndarray, Cw: np.ndarray, dims: np.ndarray) -> tuple[float, np.ndarray] | None:
     """Max tau s.t. Cw w + Cy y - tau e in K, |(w, y)| <= 1; returns (tau, (w, y)).
 
-    e is the cones' identity (1 on each cone's axis). Always feasible and bounded.
+    e is the cones' identity (1 on each cone's axis). Always feasible and bounded; None
+    when the solver does not converge (cones of mu ~1e-6 make it badly conditioned).
     """
     nw, ny = Cw.shape[1], Cy.shape[1]
     nv = nw + ny
@@ -541,10 +555,7 @@ def _margin(Cy: np.ndarray, Cw: np.ndarray, dims: np.ndarray) -> tuple[float, np
     cone_dims = np.concatenate([dims, [1 + nv]]).astype(np.int64)
     status, x, _, _ = _socp.solve_one(np.zeros((nv + 1, nv + 1)), c, G, h, cone_dims)
     if status != _socp.OPTIMAL:
-        raise NumericalError(
-            "numerical failure: the friction feasibility program did not solve "
-            f"({_socp.STATUS.get(status)}); this is a bug in handpose, please report it with the input"
-        )
+        return None
     return float(x[nv]), x[:nv]
 
 
@@ -667,7 +678,12 @@ def _local_minima(U: np.ndarray, cost: np.ndarray, count: int) -> list[int]:
 def _refine(model: FrictionModel, u0: np.ndarray, cost0: float) -> tuple[np.ndarray, float, int]:
     """Majorize-minimize on the sphere from u0: tangent-plane SOCPs, then normalize.
 
-    Returns (u, cost [N^2] as the refinement measured it, SOCPs solved).
+    Along a narrow valley (a kink where a contact's force vanishes) the steps get short
+    and alike; each step is then extrapolated along itself, doubling while the exact
+    fixed-posture cost keeps falling (as SQUAREM accelerates EM). Extrapolated points
+    are accepted only when they lower V, so V still never increases.
+
+    Returns (u, cost [N^2] as the refinement measured it, cone programs solved).
     """
     Q = model.Qu
     if Q.shape[1] < 2:
@@ -682,10 +698,20 @@ def _refine(model: FrictionModel, u0: np.ndarray, cost0: float) -> tuple[np.ndar
         if w is None or value > cost * (1 + tol.refine):
             break  # no feasible step, or no descent (numerical floor)
         new = w / np.linalg.norm(w)
-        step = float(np.linalg.norm(new - omega))
+        step = new - omega
+        beta = 1.0
+        for _ in range(EXTRAPOLATIONS):
+            trial = new + beta * step
+            trial /= np.linalg.norm(trial)
+            sol = model.solve(Q @ trial)
+            solves += 1
+            if sol.cost is None or sol.cost / model.Mg**2 >= value:
+                break
+            new, value, beta = trial, sol.cost / model.Mg**2, 2.0 * beta
         decrease = cost - value
+        moved = float(np.linalg.norm(new - omega))
         omega, cost = new, value
-        if decrease <= tol.refine * cost or step < tol.refine:
+        if decrease <= tol.refine * cost or moved < tol.refine:
             break
     u = Q @ omega
     return u / np.linalg.norm(u), cost * model.Mg**2, solves
@@ -705,16 +731,25 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
     """
     evaluations = 0
     seed_u = None
-    if model.torques is None and model.squeeze_margin() <= tol.cone_margin:
+    proven = model.torques is None  # the exact test applies (torque limits bound the squeeze)
+    if proven and not model.squeeze_margin() > tol.cone_margin:
         evaluations += 2
         margin, seed_u = model.posture_margin()
-        if margin <= tol.cone_margin or seed_u is None:
+        if math.isnan(margin):
+            proven = False  # the exact test did not converge: the sweep decides
+        elif margin <= tol.cone_margin or seed_u is None:
             return FrictionPosture(
                 False, None, None, None, 0.0, evaluations, _infeasible_reason(model, margin)
             )
+    everywhere = proven and seed_u is None  # squeezing alone holds every posture
     U = subspace_directions(model.Qu, SWEEP_DIRECTIONS)
     feasible, cost, _ = model._solve_many(U, tol.cone_sweep)
     evaluations += len(U)
+    if everywhere and not feasible.all():  # the batch solver contradicts the proof: ask Clarabel
+        for i in np.flatnonzero(~feasible):
+            sol = model.solve(U[i])
+            feasible[i], cost[i] = sol.feasible, sol.cost if sol.feasible else math.inf
+            evaluations += 1
     fraction = feasible_share(model, feasible)
     extra = [_frictionless_limit_directions(model)]
     if starts is not None:
@@ -733,9 +768,13 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
             np.concatenate([cost, c2]),
         )
     candidates = []
-    for i in _local_minima(U, cost, STARTS):
-        u, _, solves = _refine(model, U[i], float(cost[i]))
+    refined = math.inf
+    for i in _local_minima(U, cost, STARTS):  # best first
+        if cost[i] > PRUNE * refined:
+            break  # a basin this much worse on the sweep does not reach the best one
+        u, value, solves = _refine(model, U[i], float(cost[i]))
         evaluations += solves
+        refined = min(refined, value)
         candidates.extend([u, U[i]])
     best = None
     for u in candidates:  # each candidate evaluated exactly; the refinement's own value is not trusted
@@ -747,6 +786,12 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
         reason = (
             "no posture keeps every joint torque within its limit: the forces this grasp needs "
             "are more than the hand can deliver"
+        )
+        return FrictionPosture(False, None, None, None, fraction, evaluations, reason)
+    if best is None and not proven:
+        reason = (
+            f"no gravity direction of the search can be held with mu = {mu_text(model.mu)}: the "
+            "friction is too small to hold this grasp"
         )
         return FrictionPosture(False, None, None, None, fraction, evaluations, reason)
     if best is None:  # the margin proved feasibility, so the seed direction holds

@@ -49,8 +49,9 @@ class Tolerances:
         cone_sweep: relative accuracy of the posture sweep, which only ranks directions.
         cone_margin: friction-cone margin (in units of Mg) above which a grasp counts as
             strictly feasible.
-        mu_zero: friction coefficient below which a contact is frictionless: a cone that
-            narrow is a normal force to within the solvers' accuracy.
+        mu_zero: friction coefficient below which a contact is frictionless: no real
+            contact is that slippery (lubricated steel is ~0.05), and narrower cones are a
+            normal force to within the solvers' accuracy.
         refine: relative decrease of V per step below which the posture refinement stops.
         ik_position: [m] largest fingertip position error of a valid hand configuration.
         ik_converged: [m] the IK's own stopping threshold on the fingertip error.
@@ -79,8 +80,8 @@ class Tolerances:
     cone_solve: float = 1e-9
     cone_sweep: float = 1e-6
     cone_margin: float = 1e-9
-    mu_zero: float = 1e-6
-    refine: float = 1e-12
+    mu_zero: float = 1e-3
+    refine: float = 1e-9
     ik_position: float = 1e-4
     ik_converged: float = 1e-7
     ik_stall: float = 1e-4

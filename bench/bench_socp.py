@@ -1,0 +1,192 @@
+"""Benchmark the cone-program solvers of the friction model, measured in the same process.
+
+Run: ``.venv/bin/python bench/bench_socp.py`` (``--quick`` for a short run). Printed:
+
+- the posture sweep's problems (five shipped objects, mu 0.2 / 0.5 / 1.0, 800 and 5000
+  directions, the sweep's tolerance): per-solve time of a loop over the warm Clarabel
+  solver (``ConeProgram``: update b, solve) and of the vectorized solver (``solve_batch``),
+  the throughput ratio, the largest relative difference of the fixed-posture cost and the
+  feasibility verdicts that differ;
+- one fixed-posture solve: ``ConeProgram.solve`` against ``clarabel.DefaultSolver`` called
+  directly (the wrapper's overhead), warm and built afresh.
+
+The two are run alternately and each figure is the best of a few repeats, so that other
+load on the machine skews both alike. numpy's BLAS threads barely matter here (the
+matrices are 9 x 3); compare with ``OPENBLAS_NUM_THREADS=1``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import statistics
+import sys
+import time
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+
+from handpose import _socp
+from handpose.contacts import project_contacts
+from handpose.friction import SWEEP_TOL, FrictionModel, fibonacci_sphere
+from handpose.grasp import build_grasp
+from handpose.objects import load_object
+
+OBJECTS = ["box", "sphere", "cylinder", "egg", "bottle"]
+MUS = [0.2, 0.5, 1.0]
+SIZES = [800, 5000]
+
+
+def best_of(repeat: int, fn) -> float:
+    """The shortest of ``repeat`` runs of fn() [s]."""
+    best = math.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def clarabel_loop(program: _socp.ConeProgram, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Solve each row of H with the warm Clarabel solver: (status, X)."""
+    status = np.empty(len(H), dtype=np.int64)
+    X = np.empty((len(H), program.d))
+    for b, h in enumerate(H):
+        status[b], X[b], _, _ = program.solve(h)
+    return status, X
+
+
+def sweep_problem(name: str, mu: float, n: int) -> tuple[FrictionModel, np.ndarray, np.ndarray]:
+    """The fixed-posture problems of a sweep over n directions: (model, U, H)."""
+    obj = load_object(name)
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    model = FrictionModel(grasp, mu)
+    U = fibonacci_sphere(n)
+    return model, U, model.rows.h(U)
+
+
+def compare_batches(repeat: int, sizes: list[int]) -> None:
+    """The sweep table: Clarabel loop against the vectorized solver."""
+    print(f"posture-sweep problems, tol = {SWEEP_TOL:g} (d = 3 variables, three 3-D cones)")
+    print(
+        f"{'object':<9} {'mu':>4} {'B':>5}  {'Clarabel loop':>13}  {'vectorized':>10}  {'ratio':>6}"
+        f"  {'max rel dV':>10}  {'verdicts':>8}"
+    )
+    ratios = {n: [] for n in sizes}
+    for n in sizes:
+        for name in OBJECTS:
+            for mu in MUS:
+                model, U, H = sweep_problem(name, mu, n)
+                args = (model._P, model._c, model._G)
+                program = _socp.ConeProgram(*args, model.rows.dims, SWEEP_TOL)
+
+                def loop(program=program, H=H):
+                    return clarabel_loop(program, H)
+
+                def vectorized(args=args, H=H, dims=model.rows.dims):
+                    return _socp.solve_batch(*args, H, dims, SWEEP_TOL)
+
+                t_loop = t_vec = math.inf
+                for _ in range(repeat):  # alternate, so that load on the machine hits both
+                    t_loop = min(t_loop, best_of(1, loop))
+                    t_vec = min(t_vec, best_of(1, vectorized))
+                st_c, X_c = loop()
+                st_v, X_v = vectorized()
+                ok_c, ok_v = st_c == _socp.OPTIMAL, st_v == _socp.OPTIMAL
+                both = ok_c & ok_v
+                base = model._base_cost(U)  # V / (Mg)^2 = |Phi_e u|^2 + |y|^2
+                V_c = base[both] + (X_c[both] ** 2).sum(axis=1)
+                V_v = base[both] + (X_v[both] ** 2).sum(axis=1)
+                worst = float(np.max(np.abs(V_v - V_c) / V_c)) if both.any() else 0.0
+                ratio = t_loop / t_vec
+                ratios[n].append(ratio)
+                print(
+                    f"{name:<9} {mu:>4} {n:>5}  {t_loop / n * 1e6:>10.1f} us  {t_vec / n * 1e6:>7.1f} us"
+                    f"  {ratio:>5.2f}x  {worst:>10.1e}  {int((ok_c != ok_v).sum()):>8}"
+                )
+    for n in sizes:
+        geo = math.exp(statistics.mean(math.log(r) for r in ratios[n]))
+        print(
+            f"B = {n}: throughput vectorized / Clarabel loop, geometric mean {geo:.2f}x "
+            f"(range {min(ratios[n]):.2f}-{max(ratios[n]):.2f})"
+        )
+
+
+def compare_single(repeat: int) -> None:
+    """One fixed-posture solve: our Clarabel class against Clarabel called directly."""
+    model, U, H = sweep_problem("box", 0.5, 200)
+    P, c, G, dims = model._P, model._c, model._G, model.rows.dims
+    settings = _socp._clarabel_settings(_socp.TOL)
+    cones = _socp._clarabel_cones(dims)
+    Pc, Gc = sp.csc_matrix(np.triu(P)), sp.csc_matrix(G)
+    direct = clarabel.DefaultSolver(Pc, c, Gc, np.zeros(len(G)), cones, settings)
+    program = _socp.ConeProgram(P, c, G, dims)
+
+    def raw_warm():
+        for h in H:
+            direct.update(b=h)
+            np.array(direct.solve().x)
+
+    def ours_warm():
+        for h in H:
+            program.solve(h)
+
+    def raw_fresh():  # Clarabel on dense arrays: scipy's conversions and the settings each time
+        for h in H:
+            fresh = _socp._clarabel_settings(_socp.TOL)
+            solver = clarabel.DefaultSolver(sp.csc_matrix(np.triu(P)), c, sp.csc_matrix(G), h, cones, fresh)
+            np.array(solver.solve().x)
+
+    def raw_prebuilt():  # the floor: matrices and settings built beforehand
+        for h in H:
+            np.array(clarabel.DefaultSolver(Pc, c, Gc, h, cones, settings).solve().x)
+
+    def ours_fresh():
+        for h in H:
+            _socp.solve_one(P, c, G, h, dims)
+
+    def model_solve():
+        for u in U:
+            model.solve(u)
+
+    runs = {
+        "raw_warm": raw_warm,
+        "ours_warm": ours_warm,
+        "raw_fresh": raw_fresh,
+        "raw_prebuilt": raw_prebuilt,
+        "ours_fresh": ours_fresh,
+        "model": model_solve,
+    }
+    t = dict.fromkeys(runs, math.inf)
+    for _ in range(repeat):  # alternate, as above
+        for key, fn in runs.items():
+            t[key] = min(t[key], best_of(1, fn))
+    us = {k: v / len(H) * 1e6 for k, v in t.items()}
+    print(f"one fixed-posture solve (box, mu = 0.5, tol = {_socp.TOL:g}), {len(H)} postures:")
+    print(
+        f"  warm: clarabel.DefaultSolver update + solve {us['raw_warm']:6.1f} us, "
+        f"ConeProgram.solve {us['ours_warm']:6.1f} us ({us['ours_warm'] / us['raw_warm']:.2f}x)"
+    )
+    print(
+        f"  built each time: clarabel.DefaultSolver from dense arrays {us['raw_fresh']:6.1f} us, "
+        f"solve_one {us['ours_fresh']:6.1f} us ({us['ours_fresh'] / us['raw_fresh']:.2f}x); "
+        f"with CSC matrices and settings made beforehand {us['raw_prebuilt']:6.1f} us"
+    )
+    print(f"  FrictionModel.solve (checks, cones test, forces; warm program) {us['model']:6.1f} us")
+
+
+def main() -> None:
+    """Run the benchmark and print the figures."""
+    quick = "--quick" in sys.argv
+    threads = os.environ.get("OPENBLAS_NUM_THREADS", "unset")
+    print(
+        f"numpy {np.__version__}, clarabel {clarabel.__version__}, {os.cpu_count()} cores, "
+        f"OPENBLAS_NUM_THREADS={threads}"
+    )
+    compare_batches(2 if quick else 3, [800] if quick else SIZES)
+    compare_single(3 if quick else 5)
+
+
+if __name__ == "__main__":
+    main()
