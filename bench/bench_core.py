@@ -61,7 +61,7 @@ def main() -> None:
     t_grasp, grasp = timed(lambda: build_grasp(obj, cs))
     t_post, post = timed(lambda: optimal_posture(grasp))
     t_num, _ = timed(lambda: optimal_posture(grasp, method="numeric"), repeat=10)
-    sol = Solution(Scene(object=str(mesh_path)), obj, cs, grasp, post, None, {})
+    sol = Solution(Scene(object=str(mesh_path)), obj, cs, grasp, post, None)
     t_json, _ = timed(lambda: to_json(sol))
     t_tm, _ = timed(lambda: trimesh.proximity.closest_point(obj.hull, contacts))
 

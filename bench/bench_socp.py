@@ -29,9 +29,12 @@ import scipy.sparse as sp
 
 from handpose import _socp
 from handpose.contacts import project_contacts
-from handpose.friction import SWEEP_TOL, FrictionModel, fibonacci_sphere
+from handpose.friction import FrictionModel, fibonacci_sphere
 from handpose.grasp import build_grasp
 from handpose.objects import load_object
+from handpose.tolerances import tol
+
+SWEEP_TOL = tol.cone_sweep
 
 OBJECTS = ["box", "sphere", "cylinder", "egg", "bottle"]
 MUS = [0.2, 0.5, 1.0]
@@ -150,6 +153,28 @@ def compare_single(repeat: int) -> None:
         for u in U:
             model.solve(u)
 
+    # the same fixed-posture problem as a user writes it for Clarabel: the 9 forces as
+    # variables, force and torque balance as equalities, one cone per contact, warm
+    grasp = model.grasp
+    normals, frames = np.asarray(grasp.contacts.normals), np.asarray(grasp.contacts.frames)
+    blocks = []
+    for i in range(grasp.n):
+        block = np.zeros((3, 3 * grasp.n))
+        block[0, 3 * i : 3 * i + 3] = model.mu[i] * normals[i]  # -(mu f_n) with f_n = -n.f
+        block[1:, 3 * i : 3 * i + 3] = -frames[i][:, :2].T
+        blocks.append(block)
+    A = sp.csc_matrix(np.vstack([np.asarray(grasp.L), *blocks]))
+    natural_cones = [clarabel.ZeroConeT(6)] + [clarabel.SecondOrderConeT(3)] * grasp.n
+    wrenches = [np.concatenate([grasp.wrench(u, model.g), np.zeros(3 * grasp.n)]) for u in U]
+    natural = clarabel.DefaultSolver(
+        sp.csc_matrix(2 * np.eye(3 * grasp.n)), np.zeros(3 * grasp.n), A, wrenches[0], natural_cones, settings
+    )
+
+    def raw_natural():
+        for b in wrenches:
+            natural.update(b=b)
+            np.array(natural.solve().x)
+
     runs = {
         "raw_warm": raw_warm,
         "ours_warm": ours_warm,
@@ -157,6 +182,7 @@ def compare_single(repeat: int) -> None:
         "raw_prebuilt": raw_prebuilt,
         "ours_fresh": ours_fresh,
         "model": model_solve,
+        "natural": raw_natural,
     }
     t = dict.fromkeys(runs, math.inf)
     for _ in range(repeat):  # alternate, as above
@@ -173,7 +199,11 @@ def compare_single(repeat: int) -> None:
         f"solve_one {us['ours_fresh']:6.1f} us ({us['ours_fresh'] / us['raw_fresh']:.2f}x); "
         f"with CSC matrices and settings made beforehand {us['raw_prebuilt']:6.1f} us"
     )
-    print(f"  FrictionModel.solve (checks, cones test, forces; warm program) {us['model']:6.1f} us")
+    print(
+        f"  FrictionModel.solve (checks, cones test, forces; warm program) {us['model']:6.1f} us; "
+        f"Clarabel warm on the problem written on the forces (9 variables, 6 equalities) "
+        f"{us['natural']:6.1f} us -> {us['natural'] / us['model']:.2f}x"
+    )
 
 
 def main() -> None:

@@ -235,6 +235,9 @@ class FrictionModel:
         self.Fy = self.N @ self.Z
         self.Phi_e = np.vstack([self.Phi, self.Ap])  # cost: |Phi_e u|^2 + |y|^2
         self.rows = self._fixed_rows()
+        self._restricted = self.Qu.shape[1] < 3
+        starts = np.concatenate([[0], np.cumsum(self.rows.dims)[:-1]])
+        self._cone_slices = [(int(o), int(o + q)) for o, q in zip(starts, self.rows.dims)]
         k = self.free_dims
         self._P = 2.0 * np.eye(k)
         self._c = np.zeros(k)
@@ -370,11 +373,11 @@ class FrictionModel:
     def solve(self, u: np.ndarray) -> ForceSolution:
         """Optimal forces at one push direction u (unit, mesh frame)."""
         u = np.asarray(u, dtype=float)
-        u = u / np.linalg.norm(u)
-        if np.linalg.norm(u - self.Qu @ (self.Qu.T @ u)) > tol.cone_solve:
+        u = u / math.sqrt(float(u @ u))
+        if self._restricted and np.linalg.norm(u - self.Qu @ (self.Qu.T @ u)) > tol.cone_solve:
             return ForceSolution(False, readonly(u), None, None, None)
-        h = self.rows.h(u[None])[0]
-        inside = bool(_socp.in_cones(h[None], self.rows.dims)[0])
+        h = self.rows.Su @ u + self.rows.s0
+        inside = _inside(h, self._cone_slices)
         if self.free_dims == 0 or inside:
             ok, y = inside, np.zeros(self.free_dims)
         else:
@@ -383,9 +386,9 @@ class FrictionModel:
         if not ok:
             return ForceSolution(False, readonly(u), None, None, None)
         a = self.Ap @ u + self.Z @ y
-        f = self.Mg * (self.Fu @ u + self.Fy @ y)
+        f = (self.Fu @ u + self.Fy @ y) * self.Mg
         base = self.Phi_e @ u
-        cost = float(self.Mg**2 * (base @ base + y @ y))
+        cost = float(base @ base + y @ y) * self.Mg**2
         return ForceSolution(True, readonly(u), cost, readonly(f.reshape(-1, 3)), readonly(a))
 
     @functools.cached_property
@@ -498,6 +501,19 @@ class FrictionModel:
             return margin, None
         u = self.Qu @ omega
         return margin, u / np.linalg.norm(u)
+
+
+def _inside(h: np.ndarray, slices: list[tuple[int, int]]) -> bool:
+    """Whether one row h lies in every cone (slices: each cone's rows); a fast single test."""
+    for o, end in slices:
+        t = h[o]
+        if t < 0.0:
+            return False
+        if end - o > 1:
+            v = h[o + 1 : end]
+            if v @ v > t * t:
+                return False
+    return True
 
 
 def eliminate(E_f: np.ndarray, Phi: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -46,8 +46,8 @@ class Solution:
     grasp: Grasp
     posture: PostureResult
     hand: Any = None
-    check: Any = None
-    timings: dict[str, float] = field(default_factory=dict, compare=False)
+    check: Any = field(default=None, kw_only=True)
+    timings: dict[str, float] = field(default_factory=dict, compare=False, kw_only=True)
 
     @property
     def realized(self) -> bool:
