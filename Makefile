@@ -16,19 +16,24 @@ $(VENV)/.demo: pyproject.toml | $(BIN)/python
 	touch $@
 
 $(VENV)/.test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q -e '.[test,plot,sim]'
+	$(BIN)/python -m pip install -q -e '.[test,plot,sim,batch]'
 	touch $@
 
-# the demo scenes: each gives out/<scene>.json, .html (3-D page) and .png (posture map)
+# the demo scenes: each gives out/<scene>.json, .html (3-D page) and .png (posture map); the
+# friction scene is also simulated in MuJoCo (its page plays the motion); then a plan of the
+# egg from its mesh alone
 SCENES := box paper_isosceles box_friction
 
 demo: $(VENV)/.demo
 	@mkdir -p $(OUT)
 	@for s in $(SCENES); do \
 	  echo "== $$s"; \
-	  $(BIN)/handpose solve examples/$$s.toml --json $(OUT)/$$s.json --html $(OUT)/$$s.html --plot $(OUT)/$$s.png || exit $$?; \
+	  check=""; [ $$s = box_friction ] && check="--check"; \
+	  $(BIN)/handpose solve examples/$$s.toml $$check --json $(OUT)/$$s.json --html $(OUT)/$$s.html --plot $(OUT)/$$s.png || exit $$?; \
 	done
-	@echo "results in $(OUT)/: $(foreach s,$(SCENES),$(s).json $(s).html $(s).png)"
+	@echo "== plan of the egg with the Allegro hand"
+	@$(BIN)/handpose plan --object egg --hand allegro_right --top 3 --json $(OUT)/egg_plan.json --html $(OUT)/egg_plan.html
+	@echo "results in $(OUT)/: $(foreach s,$(SCENES),$(s).json $(s).html $(s).png) egg_plan.json egg_plan.html"
 
 test: $(VENV)/.test
 	$(BIN)/python -m pytest
@@ -37,8 +42,12 @@ bench: $(VENV)/.test
 	$(BIN)/python bench/bench_core.py
 	$(BIN)/python bench/bench_hand.py
 	$(BIN)/python bench/bench_friction.py
+	$(BIN)/python bench/bench_socp.py
 	$(BIN)/python bench/bench_view.py
 	$(BIN)/python bench/bench_check.py
+	$(BIN)/python bench/bench_plan.py
+	$(BIN)/python bench/bench_batch.py
+	$(BIN)/python bench/bench_first_run.py
 
 lint: $(VENV)/.test
 	$(BIN)/python -m pip install -q ruff

@@ -188,7 +188,9 @@ def _bad_inputs(tmp: Path) -> dict[str, list[str]]:
     (tmp / "binary.toml").write_bytes(b"\xff\xfe\x00\x01binary")
     (tmp / "bool.toml").write_text('object = "box"\nmu = true\n')
     (tmp / "random.stl").write_bytes(bytes(range(256)) * 2)
-    (tmp / "bad.gltf").write_text('{"asset":{"version":"2.0"},"meshes":[{"primitives":[{"attributes":{"POSITION":0}}]}]}')
+    (tmp / "bad.gltf").write_text(
+        '{"asset":{"version":"2.0"},"meshes":[{"primitives":[{"attributes":{"POSITION":0}}]}]}'
+    )
     (tmp / "short.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n")
     box = ["--object", "box"]
     return {

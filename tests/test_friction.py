@@ -418,7 +418,7 @@ def test_no_margin_and_no_squeeze_are_the_plain_model():
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_the_global_optimum_with_margins_keeps_them(name):
-    """The optimal posture with S = 1.5, FN = 0.3 N: every contact keeps both, and a sweep does not beat it."""
+    """The optimum with S = 1.5, FN = 0.3 N: every contact keeps both; a sweep does not beat it."""
     obj = load_object(name)
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
     res = friction_result(grasp, 0.5, G, margin=1.5, min_normal=0.3)
@@ -438,7 +438,9 @@ def test_batch_verdicts_match_clarabel_with_little_friction_and_margins():
         n = int(rng.integers(3, 6))
         grasp = random_grasp(rng, n)
         mu = float(10 ** rng.uniform(-3, -1))
-        model = FrictionModel(grasp, mu, G, margin=float(rng.uniform(1, 2)), min_normal=float(rng.uniform(0, 1)))
+        model = FrictionModel(
+            grasp, mu, G, margin=float(rng.uniform(1, 2)), min_normal=float(rng.uniform(0, 1))
+        )
         U = fibonacci_sphere(100)
         batch = model.solve_many(U)
         program = _socp.ConeProgram(model._P, model._c, model._G, model.rows.dims)

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from handpose.contacts import project_contacts
 from handpose.grasp import (
     build_grasp,
     centroid_frame,
@@ -19,7 +20,6 @@ from handpose.grasp import (
     internal_forces_paper,
     skew,
 )
-from handpose.contacts import project_contacts
 from handpose.objects import load_object
 from handpose.posture import direction_from_angles, optimal_posture
 

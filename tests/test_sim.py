@@ -112,7 +112,7 @@ def test_deterministic():
 
 @pytest.mark.parametrize("obj", SHIPPED)
 def test_torques_mujoco_equal_handposes(obj):
-    """Torques g(q) + sum J_i^T f_i: MuJoCo's (mj_rne, mj_jac) and the plan's (Pinocchio) agree to 1e-9 N m."""
+    """Torques g(q) + sum J_i^T f_i: MuJoCo's (mj_rne, mj_jac) and the plan's (Pinocchio) agree (1e-9)."""
     sol = solved(obj, "allegro_right", mu=MU)
     sim = dataclasses.replace(planned(obj), hand=dataclasses.replace(planned(obj).hand, torques=None))
     mj = hsim.hand_torques(sim)
@@ -145,7 +145,7 @@ def test_json_plain_and_finite():
 
 
 def test_missing_mujoco_says_how_to_install(monkeypatch, tmp_path):
-    """Without MuJoCo: an InputError naming the extra; the CLI says so in one line, exit 2, nothing written."""
+    """Without MuJoCo: an InputError naming the extra; the CLI: one line, exit 2, nothing written."""
     monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now raises ImportError
     with pytest.raises(InputError, match=r"pip install 'handpose\[sim\]'"):
         hsim.run_check(planned("box", "none"))

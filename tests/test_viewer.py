@@ -82,7 +82,7 @@ def test_paper_page_has_no_hand_and_no_cones(pages):
 
 def test_camera_frames_the_object_and_the_fingertips(pages):
     """The camera looks at the centre of the object and fingertips from a few framed radii."""
-    for key, (path, info) in pages.items():
+    for _, info in pages.values():
         distance = float(np.linalg.norm(info.camera - info.target))
         assert 2 * info.radius < distance < 4 * info.radius
         assert 0.4 * info.size < info.radius < 1.5 * info.size  # the object, not the whole hand

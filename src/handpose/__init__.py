@@ -11,6 +11,17 @@ __version__ = "0.1.0"
 # Pinocchio and scipy load only when a function that needs them is called)
 _EXPORTS = {
     "ContactError": "exceptions",
+    "ForceBatch": "friction",
+    "ForceSolution": "friction",
+    "HandResult": "ik",
+    "NumericalError": "exceptions",
+    "Plan": "planner",
+    "check": "pipeline",
+    "export_plan_html": "viewer",
+    "hand_reach": "planner",
+    "plan": "planner",
+    "run_batch": "batch",
+    "torque_map": "torques",
     "ContactSet": "contacts",
     "FrictionModel": "friction",
     "Grasp": "grasp",

@@ -180,7 +180,11 @@ class ConeProgram:
         )
 
     def solve(
-        self, h: np.ndarray, P: np.ndarray | None = None, c: np.ndarray | None = None, G: np.ndarray | None = None
+        self,
+        h: np.ndarray,
+        P: np.ndarray | None = None,
+        c: np.ndarray | None = None,
+        G: np.ndarray | None = None,
     ) -> tuple[int, np.ndarray, np.ndarray, int]:
         """Solve for one constraint offset (and, if given, new values of P, c, G of the same shapes).
 
@@ -320,13 +324,19 @@ class _Scaling:
         return out
 
     def inv_columns(self, Gt: np.ndarray) -> np.ndarray:
-        """W^-1 G as (d, m, B), from Gt = G^T (d, m)."""
-        d, m = Gt.shape
+        """W^-1 G as (d, m, B), from Gt = G^T: (d, m) shared, or (d, m, B) one per problem."""
+        d, m = Gt.shape[:2]
         out = np.empty((d, m, self.B))
+        shared = Gt.ndim == 2
         for (q, o, n), Og, (Jv, a, eJ) in zip(self.layout.groups, self.layout.blocks(out), self.inverse):
-            Gg = Gt[:, o : o + n * q].reshape(d, n, q)
-            np.multiply(a, np.einsum("nqb,inq->inb", Jv, Gg)[:, :, None], out=Og)
-            Og -= np.einsum("nqb,inq->inqb", eJ, Gg)
+            if shared:
+                Gg = Gt[:, o : o + n * q].reshape(d, n, q)
+                np.multiply(a, np.einsum("nqb,inq->inb", Jv, Gg)[:, :, None], out=Og)
+                Og -= np.einsum("nqb,inq->inqb", eJ, Gg)
+            else:
+                Gg = Gt[:, o : o + n * q].reshape(d, n, q, self.B)
+                np.multiply(a, np.einsum("nqb,inqb->inb", Jv, Gg)[:, :, None], out=Og)
+                Og -= eJ * Gg
         return out
 
     def rate(self, D: np.ndarray) -> np.ndarray:
@@ -442,12 +452,13 @@ class _KKT:
 def solve_batch(
     P: np.ndarray, c: np.ndarray, G: np.ndarray, H: np.ndarray, dims: np.ndarray, tol: float = TOL
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Solve the problems sharing P, c, G and the cones, one per row h of H.
+    """Solve the problems sharing P, c and the cones, one per row h of H.
 
     Args:
         P: (d, d) symmetric positive semidefinite, with P + G^T G positive definite.
         c: (d,) linear cost.
-        G: (m, d) constraint matrix.
+        G: (m, d) constraint matrix shared by all problems, or (B, m, d), one per problem
+            (many grasps' programs in one batch).
         H: (B, m) constraint offsets.
         dims: (k,) cone dimensions summing to m.
         tol: relative tolerance of the residuals and the gap.
@@ -459,40 +470,82 @@ def solve_batch(
     Raises:
         InputError: shapes that do not fit together.
     """
-    P, c, G, dims = _check(P, c, G, dims)
+    G = np.asarray(G, dtype=float)
+    per_problem = G.ndim == 3
+    P, c, G0, dims = _check(P, c, G[0] if per_problem else G, dims)
     H = np.atleast_2d(np.asarray(H, dtype=float))
-    if H.ndim != 2 or H.shape[1] != G.shape[0]:
-        raise InputError(f"cone program: H {H.shape} needs {G.shape[0]} columns")
+    if H.ndim != 2 or H.shape[1] != G0.shape[0]:
+        raise InputError(f"cone program: H {H.shape} needs {G0.shape[0]} columns")
+    if per_problem and G.shape != (len(H), *G0.shape):
+        raise InputError(f"cone program: G {G.shape} needs one {G0.shape} matrix per row of H ({len(H)})")
     layout = _Layout(dims)
-    Gp = np.ascontiguousarray(G[layout.perm])
     B = len(H)
     status = np.full(B, NUMERICAL, dtype=np.int64)
-    X = np.full((B, G.shape[1]), math.nan)
+    X = np.full((B, G0.shape[1]), math.nan)
     size = -(-B // -(-B // _CHUNK)) if B else 1  # equal chunks of at most _CHUNK problems
     with np.errstate(all="ignore"):  # diverging problems run into inf and nan, then drop out
         for start in range(0, B, size):
             rows = slice(start, min(B, start + size))
             Ht = np.ascontiguousarray(H[rows][:, layout.perm].T)
+            if per_problem:
+                Gp = _Rows(np.ascontiguousarray(G[rows][:, layout.perm, :].transpose(1, 2, 0)))
+            else:
+                Gp = _Rows(np.ascontiguousarray(G0[layout.perm]))
             status[rows], X[rows] = _ipm(P, c, Gp, Ht, layout, tol)
     return status, X
 
 
+class _Rows:
+    """The constraint matrix of a batch: shared (m, d), or one per problem (m, d, B)."""
+
+    def __init__(self, G: np.ndarray):
+        self.G = G
+        self.shared = G.ndim == 2
+        self.m, self.d = G.shape[:2]
+        self.Gt = np.ascontiguousarray(G.T) if self.shared else np.ascontiguousarray(G.transpose(1, 0, 2))
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        """G x for x (d, B): (m, B)."""
+        return self.G @ x if self.shared else np.einsum("mdb,db->mb", self.G, x)
+
+    def transposed_times(self, z: np.ndarray) -> np.ndarray:
+        """G^T z for z (m, B): (d, B)."""
+        return self.Gt @ z if self.shared else np.einsum("dmb,mb->db", self.Gt, z)
+
+    def norm2(self) -> np.ndarray | float:
+        """|G|_F^2 of each problem (a float when shared)."""
+        return float((self.G * self.G).sum()) if self.shared else np.einsum("mdb,mdb->b", self.G, self.G)
+
+    def start(self, P: np.ndarray, H: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """X (d, B) solving (P + G^T G) x = G^T h - c for each problem (the start)."""
+        d = self.d
+        if self.shared:
+            K0 = P + self.Gt @ self.G
+            K0[np.diag_indices(d)] += _REG * np.trace(K0) / d + _TINY
+            return np.linalg.solve(K0, self.Gt @ H - c[:, None])
+        K0 = np.einsum("mib,mjb->bij", self.G, self.G) + P
+        K0[:, np.arange(d), np.arange(d)] += (_REG * np.einsum("bii->b", K0) / d + _TINY)[:, None]
+        rhs = (self.transposed_times(H) - c[:, None]).T[:, :, None]
+        return np.linalg.solve(K0, rhs)[:, :, 0].T
+
+    def keep(self, keep: np.ndarray) -> _Rows:
+        """The rows of the problems still running."""
+        return self if self.shared else _Rows(self.G[:, :, keep])
+
+
 def _ipm(
-    P: np.ndarray, c: np.ndarray, G: np.ndarray, H: np.ndarray, layout: _Layout, tol: float
+    P: np.ndarray, c: np.ndarray, G: _Rows, H: np.ndarray, layout: _Layout, tol: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """The interior-point iterations for the problems of H (m, B) (rows in layout order)."""
-    m, d = G.shape
+    m, d = G.m, G.d
     B = H.shape[1]
-    Gt = np.ascontiguousarray(G.T)
     status = np.full(B, NUMERICAL, dtype=np.int64)
     X = np.full((B, d), math.nan)
     idx = np.arange(B)  # which problem each column still holds
     # start (Clarabel's): the KKT solution with W = I, both slacks shifted into K
-    K0 = P + Gt @ G
-    K0[np.diag_indices(d)] += _REG * np.trace(K0) / d + _TINY
-    x = np.linalg.solve(K0, Gt @ H - c[:, None])
+    x = G.start(P, H, c)
     sz = np.empty((2, m, B))  # slack s and dual z
-    np.subtract(H, G @ x, out=sz[0])
+    np.subtract(H, G.times(x), out=sz[0])
     np.negative(sz[0], out=sz[1])
     _shift_interior(sz, layout)
     tau, kappa = np.ones(B), np.ones(B)
@@ -505,18 +558,18 @@ def _ipm(
     mu0 = None
     broken = np.zeros(B, dtype=bool)
     safe = max(SAFE_TOL, tol)
-    gnorm2 = float((G * G).sum())
+    gnorm2 = G.norm2()
     for _ in range(ITER_MAX):
         s, z = sz
         Px = P @ x
-        Gtz = Gt @ z
+        Gtz = G.transposed_times(z)
         xPx = np.einsum("ib,ib->b", x, Px)
         hz = np.einsum("mb,mb->b", H, z)
         cx = c @ x
         rx = Px + Gtz
         rx += c[:, None] * tau
         rz = s - H * tau
-        rz += G @ x
+        rz += G.times(x)
         rt = kappa + cx + hz + xPx / tau
         mu = (np.einsum("mb,mb->b", s, z) + tau * kappa) / (layout.count + 1)
         if mu0 is None:
@@ -559,10 +612,13 @@ def _ipm(
                 a[keep] for a in (tau, kappa, hnorm, best_res, since, idx, mu0, rt, mu, xPx, itau)
             )
             cc = cc[:, keep]
+            G = G.keep(keep)
+            if not G.shared:
+                gnorm2 = gnorm2[keep]
         n = x.shape[1]
         W = _Scaling(layout, sz)
         lam = W.lam
-        kkt = _KKT(P, W.inv_columns(Gt))
+        kkt = _KKT(P, W.inv_columns(G.Gt))
         refine = _REFINE_STEPS if (mu < _REFINE_BELOW * mu0).any() else 0
         hr = np.empty((2, m, n))
         hr[0] = H
@@ -603,7 +659,7 @@ def _ipm(
         step = np.empty((2, m, n))
         step[0] = H * dtau  # the slack from the primal row, whose residual then stays exact
         step[0] -= rz * scale
-        step[0] -= G @ dx2
+        step[0] -= G.times(dx2)
         step[1] = W.inv(D[1])
         step *= alpha
         sz += step

@@ -46,7 +46,7 @@ def _join_signed_values(argv: list[str]) -> list[str]:
     return out
 
 
-def _add_inputs(p: argparse.ArgumentParser) -> None:
+def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
     p.add_argument("scene", nargs="?", metavar="SCENE.toml", help="scene file (flags override it)")
     p.add_argument("--object", metavar="PATH|NAME", help="mesh file, object TOML or shipped name")
     p.add_argument("--scale", type=float, metavar="S", help="mesh units -> metres (0.001 for mm)")
@@ -58,18 +58,23 @@ def _add_inputs(p: argparse.ArgumentParser) -> None:
         metavar="KG_M3",
         help="uniform density [kg/m^3] (default 1000 when no mass is known)",
     )
-    p.add_argument(
-        "--contacts", metavar="'x,y,z;x,y,z;x,y,z'", help="contact points in the mesh frame after scaling [m]"
-    )
-    p.add_argument(
-        "--posture", metavar="PHI,THETA", help="evaluate at the paper's angles [deg] instead of optimizing"
-    )
+    if contacts:
+        p.add_argument(
+            "--contacts",
+            metavar="'x,y,z;x,y,z;x,y,z'",
+            help="contact points in the mesh frame after scaling [m]",
+        )
+        p.add_argument(
+            "--posture",
+            metavar="PHI,THETA",
+            help="evaluate at the paper's angles [deg] instead of optimizing",
+        )
+        p.add_argument(
+            "--method",
+            choices=("closed_form", "numeric"),
+            help="frictionless optimum: the theorem (default) or a numeric search",
+        )
     p.add_argument("--gravity", type=float, metavar="G", help="gravity [m/s^2] (default 9.81)")
-    p.add_argument(
-        "--method",
-        choices=("closed_form", "numeric"),
-        help="frictionless optimum: the theorem (default) or a numeric search",
-    )
     p.add_argument(
         "--mu",
         metavar="MU[,MU,...]",
@@ -148,6 +153,73 @@ def build_parser() -> argparse.ArgumentParser:
     _add_inputs(checker)
     _add_outputs(checker)
 
+    planner = sub.add_parser(
+        "plan",
+        help="choose the grasp: contacts, posture and hand configuration from the mesh alone",
+        description="Sample contact sets on the object, rank them by the friction optimum, keep what the "
+        "hand can hold; the best first.",
+    )
+    _add_inputs(planner, contacts=False)
+    planner.add_argument("--top", type=int, default=None, metavar="K", help="grasps to return (default 5)")
+    planner.add_argument(
+        "--candidates",
+        type=int,
+        default=None,
+        metavar="N",
+        help="contact sets to sample (default 400, 1000 with a hand)",
+    )
+    planner.add_argument("--seed", type=int, default=0, metavar="N", help="the sampler's seed (default 0)")
+    planner.add_argument(
+        "--check", action="store_true", help="simulate the top grasps in MuJoCo; drop those that fall"
+    )
+    planner.add_argument("--json", metavar="PATH|-", help="write the JSON plan ('-' for stdout)")
+    planner.add_argument(
+        "--html", metavar="PATH|-", help="write one page with the top grasps ('-' for stdout)"
+    )
+    planner.add_argument("--quiet", action="store_true", help="print no summary")
+
+    batch = sub.add_parser(
+        "batch",
+        help="plan a folder (or CSV list) of objects on Dask into one Parquet table, resumably",
+        description="Plan every object of INPUT (a folder of meshes, recursively, or a CSV list with a "
+        "'path' column and optional scale, mass, density) on a Dask cluster; one Parquet part per "
+        "object beside OUT, then the whole table in OUT.",
+    )
+    batch.add_argument("input", metavar="INPUT", help="a folder of meshes or a CSV list of objects")
+    batch.add_argument("--out", required=True, metavar="RESULTS.parquet", help="the results table")
+    batch.add_argument("--scale", type=float, metavar="S", help="mesh units -> metres for every object")
+    batch_mass = batch.add_mutually_exclusive_group()
+    batch_mass.add_argument("--mass", type=float, metavar="KG", help="every object's mass [kg]")
+    batch_mass.add_argument("--density", type=float, metavar="KG_M3", help="every object's density [kg/m^3]")
+    batch.add_argument("--hand", metavar="NAME|none", help="hand to realize the grasps (default none)")
+    batch.add_argument("--mu", metavar="MU", help="friction coefficient (default 0.5)")
+    batch.add_argument("--margin", type=float, metavar="S", help="friction safety factor (default 2)")
+    batch.add_argument("--min-normal", type=float, metavar="FN", help="squeeze [N] (default M g)")
+    batch.add_argument("--gravity", type=float, metavar="G", help="gravity [m/s^2] (default 9.81)")
+    batch.add_argument("--top", type=int, default=None, metavar="K", help="grasps per object (default 5)")
+    batch.add_argument(
+        "--candidates", type=int, default=None, metavar="N", help="contact sets per object (default 400)"
+    )
+    batch.add_argument("--seed", type=int, default=0, metavar="N", help="the run's seed (default 0)")
+    batch.add_argument("--check", action="store_true", help="simulate each object's grasps in MuJoCo")
+    batch.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="local worker processes (default: one per core; 0: serial, in this process)",
+    )
+    batch.add_argument(
+        "--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786"
+    )
+    again = batch.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true", help="skip objects already done (the default)")
+    again.add_argument("--force", action="store_true", help="recompute every object")
+    batch.add_argument(
+        "--timeout", type=float, default=None, metavar="SECONDS", help="per object (default 600)"
+    )
+    batch.add_argument("--quiet", action="store_true", help="print no progress and summary")
+
     view = sub.add_parser(
         "view",
         help="show the solved scene in a live 3-D viewer (127.0.0.1)",
@@ -164,8 +236,9 @@ def _scene_from_args(args: argparse.Namespace) -> Any:
     from .scene import Scene, load_scene
 
     scene = load_scene(args.scene) if args.scene else Scene()
-    contacts = parse_points(args.contacts, "--contacts") if args.contacts is not None else None
-    posture = parse_posture(args.posture) if args.posture is not None else None
+    raw_contacts, raw_posture = getattr(args, "contacts", None), getattr(args, "posture", None)
+    contacts = parse_points(raw_contacts, "--contacts") if raw_contacts is not None else None
+    posture = parse_posture(raw_posture) if raw_posture is not None else None
     mu = parse_mu(args.mu) if args.mu is not None else None
     return scene.override(
         object=args.object,
@@ -175,7 +248,7 @@ def _scene_from_args(args: argparse.Namespace) -> Any:
         contacts=contacts,
         posture=posture,
         gravity=args.gravity,
-        method=args.method,
+        method=getattr(args, "method", None),
         mu=mu,
         margin=args.margin,
         min_normal=args.min_normal,
@@ -229,6 +302,122 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     if args.check and sol.realized:
         sol = check(sol)
     return _write_outputs(sol, args)
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from ._io import write_atomic
+    from .planner import DEFAULT_TOP, plan
+    from .report import plan_json, plan_summary
+
+    args.plot = None
+    _check_outputs(args)
+    if args.check:
+        _require_sim()
+    progress = _progress_bar() if sys.stderr.isatty() and not args.quiet else None
+    result = plan(
+        _scene_from_args(args),
+        top=DEFAULT_TOP if args.top is None else args.top,
+        candidates=args.candidates,
+        seed=args.seed,
+        check=args.check,
+        progress=progress,
+    )
+    extra = []
+    if args.json and args.json != "-":
+        write_atomic(args.json, plan_json(result))
+        extra.append(f"json      {args.json}")
+    if args.html and result.grasps:
+        from .viewer import export_plan_html, plan_html
+
+        if args.html == "-":
+            sys.stdout.write(plan_html(result))
+        else:
+            export_plan_html(result, args.html)
+            extra.append(f"page      {args.html} (top {len(result.grasps)} grasps)")
+    if args.json == "-":
+        sys.stdout.write(plan_json(result))
+    elif not args.quiet and args.html != "-":
+        sys.stdout.write(plan_summary(result) + "".join(line + "\n" for line in extra))
+    if not result.realized:
+        sys.stderr.write(f"error: not realized: {result.reason}\n")
+        return EXIT_UNREALIZED
+    return EXIT_OK
+
+
+def _progress_bar() -> Any:
+    """A one-line progress bar on stderr (a terminal), shown once a run takes over a second."""
+    import time
+
+    start = time.perf_counter()
+    shown = []
+
+    def report(stage: str, done: int, total: int) -> None:
+        if stage == "done":
+            if shown:
+                sys.stderr.write("\r" + " " * 72 + "\r")
+                sys.stderr.flush()
+            return
+        if time.perf_counter() - start < 1.0:
+            return
+        width = 30
+        filled = int(width * done / max(total, 1))
+        sys.stderr.write(f"\r{stage:<7} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}   ")
+        sys.stderr.flush()
+        shown.append(True)
+
+    return report
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from .batch import DEFAULT_TIMEOUT, Settings, progress_bar, read_input, run_batch
+    from .exceptions import InputError
+    from .inputs import DEFAULT_GRAVITY, check_gravity, parse_mu, positive
+    from .pipeline import _hand_spec
+    from .planner import DEFAULT_TOP, _check_counts, default_candidates
+
+    top, candidates, seed = _check_counts(
+        DEFAULT_TOP if args.top is None else args.top,
+        default_candidates(args.hand) if args.candidates is None else args.candidates,
+        args.seed,
+    )
+    if args.workers is not None and args.workers < 0:
+        raise InputError(f"--workers must be 0 or more, got {args.workers}")
+    if args.check:
+        _require_sim()
+    _hand_spec(args.hand)
+    _check_output(args.out, "the table")
+    settings = Settings(
+        hand=args.hand or "none",
+        mu=None if args.mu is None else parse_mu(args.mu),
+        margin=args.margin,
+        min_normal=args.min_normal,
+        top=top,
+        candidates=candidates,
+        seed=seed,
+        check=args.check,
+        gravity=DEFAULT_GRAVITY if args.gravity is None else check_gravity(args.gravity),
+        timeout=DEFAULT_TIMEOUT if args.timeout is None else positive("--timeout", args.timeout, "s"),
+    )
+    jobs = read_input(args.input, scale=args.scale, mass=args.mass, density=args.density, seed=seed)
+    show = not args.quiet
+
+    def announce(link: str) -> None:
+        if show:
+            sys.stderr.write(f"dask dashboard: {link}\n")
+
+    summary = run_batch(
+        jobs,
+        settings,
+        args.out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        force=args.force,
+        progress=progress_bar() if show else None,
+        announce=announce,
+    )
+    if show:
+        sys.stdout.write(summary.text() + f"\ntable     {args.out}\n")
+    return EXIT_OK
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -337,12 +526,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(_join_signed_values(list(sys.argv[1:] if argv is None else argv)))
     if args.command is None:
         sys.stderr.write(
-            "error: no command given; use one of solve, view, objects, hands (see 'handpose --help')\n"
+            "error: no command given; use one of solve, check, plan, batch, view, objects, hands "
+            "(see 'handpose --help')\n"
         )
         return EXIT_INPUT
     commands = {
         "solve": _cmd_solve,
         "check": _cmd_check,
+        "plan": _cmd_plan,
+        "batch": _cmd_batch,
         "view": _cmd_view,
         "objects": _cmd_objects,
         "hands": _cmd_hands,

@@ -503,6 +503,51 @@ class FrictionModel:
         return margin, u / np.linalg.norm(u)
 
 
+def least_costs(models: list[FrictionModel], U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least cost of each model over the same push directions, all in one batch.
+
+    A coarse screen for many grasps at once (the planner's): every (model, direction)
+    problem goes to the batch solver together, each with its own constraint matrix.
+
+    Args:
+        models: friction models of the grasps.
+        U: (D, 3) unit push directions.
+
+    Returns:
+        (cost (n,) [N^2], inf where no direction holds; u (n, 3), the best direction).
+    """
+    U = np.atleast_2d(np.asarray(U, dtype=float))
+    D = len(U)
+    cost = np.full(len(models), math.inf)
+    best = np.zeros((len(models), 3))
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for i, m in enumerate(models):
+        groups.setdefault((tuple(m.rows.dims.tolist()), m.free_dims), []).append(i)
+    for (dims_key, k), idx in groups.items():
+        dims = np.array(dims_key, dtype=np.int64)
+        H = np.concatenate([models[i].rows.h(U) for i in idx])
+        V = np.concatenate([models[i]._base_cost(U) for i in idx])
+        allowed = np.concatenate(
+            [np.linalg.norm(U - (U @ models[i].Qu) @ models[i].Qu.T, axis=1) <= tol.cone_solve for i in idx]
+        )
+        feasible = _socp.in_cones(H, dims) & allowed
+        rest = np.flatnonzero(~feasible & allowed)
+        if k and len(rest):
+            G = np.stack([models[i]._G for i in idx])[rest // D]
+            status, Y = _socp.solve_batch(
+                models[idx[0]]._P, models[idx[0]]._c, G, H[rest], dims, tol.cone_sweep
+            )
+            ok = status == _socp.OPTIMAL
+            feasible[rest[ok]] = True
+            V[rest[ok]] += (Y[ok] ** 2).sum(axis=1)
+        V = np.where(feasible, V, math.inf).reshape(len(idx), D)
+        j = np.argmin(V, axis=1)
+        for row, i in enumerate(idx):
+            cost[i] = V[row, j[row]] * models[i].Mg ** 2
+            best[i] = U[j[row]]
+    return cost, best
+
+
 def _inside(h: np.ndarray, slices: list[tuple[int, int]]) -> bool:
     """Whether one row h lies in every cone (slices: each cone's rows); a fast single test."""
     for o, end in slices:

@@ -99,19 +99,38 @@ def solve(scene: Scene) -> Solution:
     Raises:
         HandposeError: bad input (mesh, contacts, values, unknown names).
     """
-    timings: dict[str, float] = {}
     if scene.object is None:
         raise InputError("no object given: pass --object NAME|PATH or set 'object' in the scene")
-    g = check_gravity(scene.gravity)
-    if scene.method not in ("closed_form", "numeric"):
-        raise InputError(f"unknown posture method '{scene.method}'; known: closed_form, numeric")
-    hand_spec = _hand_spec(scene.hand)
-    _check_margins(scene)
-
+    check_scene(scene)
     t = time.perf_counter()
     obj = load_object(scene.object, scale=scene.scale, mass=scene.mass, density=scene.density)
-    timings["load"] = time.perf_counter() - t
+    return solve_object(obj, scene, {"load": time.perf_counter() - t})
 
+
+def check_scene(scene: Scene) -> None:
+    """Refuse a scene's bad values before anything is loaded.
+
+    Raises:
+        InputError, UnknownName: bad gravity, method, hand or margins.
+    """
+    check_gravity(scene.gravity)
+    if scene.method not in ("closed_form", "numeric"):
+        raise InputError(f"unknown posture method '{scene.method}'; known: closed_form, numeric")
+    _hand_spec(scene.hand)
+    _check_margins(scene)
+
+
+def solve_object(obj: RigidObject, scene: Scene, timings: dict[str, float] | None = None) -> Solution:
+    """Run the pipeline from a loaded object (the scene's object fields are not read again).
+
+    Args:
+        obj: the object.
+        scene: the rest of the request (contacts, posture, gravity, hand, friction).
+        timings: seconds already spent (e.g. ``load``), extended here.
+    """
+    timings = dict(timings or {})
+    g = check_gravity(scene.gravity)
+    hand_spec = _hand_spec(scene.hand)
     points = scene.contacts if scene.contacts is not None else obj.default_contacts
     if points is None:
         raise ContactError(

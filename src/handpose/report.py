@@ -13,6 +13,7 @@ from .exceptions import NumericalError
 
 if TYPE_CHECKING:  # pragma: no cover
     from .pipeline import Solution
+    from .planner import Plan
 
 SCHEMA_VERSION = 2  # 2: object.hull holds the hull's arrays; null angles when no posture
 UNITS = {"length": "m", "mass": "kg", "force": "N", "angle": "rad"}
@@ -85,25 +86,7 @@ def to_dict(sol: Solution) -> dict[str, Any]:
         "title": sol.scene.title or obj.name,
         "units": dict(UNITS),
         "gravity": float(post.gravity),
-        "object": {
-            "name": obj.name,
-            "source": obj.source,
-            "scale": obj.scale,
-            "mass": obj.mass,
-            "density": obj.density,
-            "mass_source": obj.mass_source,
-            "mass_from": obj.mass_from,
-            "volume": obj.volume,
-            "size": obj.size,
-            "com": _list(obj.com),
-            "inertia": _list(obj.inertia),
-            "convex": obj.convex,
-            "watertight": obj.watertight,
-            "hull": {
-                "vertices": _list(obj.hull.vertices),
-                "faces": np.asarray(obj.hull.faces, dtype=int).tolist(),
-            },
-        },
+        "object": object_dict(obj),
         "contacts": [
             {
                 "requested": _list(contacts.requested[k]),
@@ -121,6 +104,102 @@ def to_dict(sol: Solution) -> dict[str, Any]:
         "realized": sol.realized,
         "reason": sol.reason,
     }
+
+
+def object_dict(obj: Any) -> dict[str, Any]:
+    """The JSON ``object``: its source, mass properties and hull (arrays: it rebuilds the object)."""
+    return {
+        "name": obj.name,
+        "source": obj.source,
+        "scale": obj.scale,
+        "mass": obj.mass,
+        "density": obj.density,
+        "mass_source": obj.mass_source,
+        "mass_from": obj.mass_from,
+        "volume": obj.volume,
+        "size": obj.size,
+        "com": _list(obj.com),
+        "inertia": _list(obj.inertia),
+        "convex": obj.convex,
+        "watertight": obj.watertight,
+        "hull": {
+            "vertices": _list(obj.hull.vertices),
+            "faces": np.asarray(obj.hull.faces, dtype=int).tolist(),
+        },
+    }
+
+
+GRASP_KEYS = ("contacts", "posture", "forces", "hand", "check")  # a plan's grasp: as a solve's
+
+
+def plan_dict(plan: Plan) -> dict[str, Any]:
+    """The plan as the schema-2 JSON document of kind ``plan`` (plain Python types)."""
+    from . import __version__
+
+    grasps = []
+    for rank, sol in enumerate(plan.grasps, 1):
+        doc = to_dict(sol)
+        grasps.append({"rank": rank, **{k: doc[k] for k in GRASP_KEYS}, "realized": doc["realized"]})
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "handpose_version": __version__,
+        "kind": "plan",
+        "title": plan.scene.title or plan.object.name,
+        "units": dict(UNITS),
+        "gravity": float(plan.scene.gravity),
+        "object": object_dict(plan.object),
+        "settings": {k: (list(v) if isinstance(v, tuple) else v) for k, v in plan.settings.items()},
+        "stages": dict(plan.stages),
+        "grasps": grasps,
+        "realized": plan.realized,
+        "reason": plan.reason,
+    }
+
+
+def plan_json(plan: Plan) -> str:
+    """The plan's JSON text (no NaN or infinity)."""
+    try:
+        return dumps(plan_dict(plan)) + "\n"
+    except ValueError as err:
+        raise NumericalError(f"numerical failure: the JSON would hold a non-finite value ({err})") from err
+
+
+def plan_summary(plan: Plan) -> str:
+    """A ranked table of the plan's grasps, for people."""
+    obj = plan.object
+    st = plan.settings
+    lines = [f"handpose plan - {plan.scene.title or obj.name}"]
+    lines.append(
+        f"object    {obj.name}: {obj.mass:.4g} kg, {obj.size * 100:.3g} cm across; hand {st['hand']}, "
+        f"mu {mu_text(st['mu'])}, margin {st['margin']:g}, squeeze {st['min_normal']:.3g} N"
+    )
+    s = plan.stages
+    lines.append(
+        f"stages    sampled {s['sampled']}, feasible {s['feasible']}, exact {s['exact']}, "
+        f"reachable {s['reachable']}, torque ok {s['torque_ok']}"
+        + (f", checked {s['checked']}, held {s['held']}" if s["checked"] else "")
+    )
+    if plan.grasps:
+        lines.append(
+            "rank   V [N^2]   phi [deg] theta [deg]  fingers on contacts 1-3         usage  hand   check"
+        )
+    for rank, sol in enumerate(plan.grasps, 1):
+        post, hand = sol.posture, sol.hand
+        if hand is not None:
+            by_contact = {f.contact: f.finger for f in hand.fingertips}
+            fingers = ", ".join(by_contact.get(i, "-") for i in range(len(sol.contacts)))
+            hand_text = "ok" if hand.holds else "FAIL"
+        else:
+            fingers, hand_text = "point fingers", "-"
+        usage = float(np.max(post.friction.friction_usage)) if post.friction is not None else float("nan")
+        check = "-" if sol.check is None else f"{sum(c.held for c in sol.check.cases)}/{len(sol.check.cases)}"
+        lines.append(
+            f"{rank:>4} {post.cost:9.4g}  {math.degrees(post.phi):9.2f} {math.degrees(post.theta):11.2f}  "
+            f"{fingers:<30} {usage:5.2f}  {hand_text:<5}  {check}"
+        )
+    if not plan.realized:
+        lines.append(f"NOT REALIZED: {plan.reason}")
+    return "\n".join(lines) + "\n"
 
 
 def to_json(sol: Solution) -> str:
@@ -211,11 +290,12 @@ def summary(sol: Solution) -> str:
             lines.append(f"friction  mu {mu_text(fr.mu)}: no feasible posture")
     stiffness = post.rotational_stiffness
     if stiffness is not None:
-        verdict = (
-            "the planned forces alone would tip it; the fingers' stiffness must hold it"
-            if stiffness < 0
-            else "stable under the planned forces"
-        )
+        if stiffness < 0:
+            verdict = "the planned forces alone would tip it; the fingers' stiffness must hold it"
+        elif stiffness == 0:
+            verdict = "stable but for a free turn about the vertical"
+        else:
+            verdict = "stable under the planned forces"
         lines.append(f"stability smallest rotational stiffness {stiffness:+.4g} N m/rad: {verdict}")
     if post.note:
         lines.append(f"note      {post.note}")

@@ -28,6 +28,7 @@ from ._io import write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     from .pipeline import Solution
+    from .planner import Plan
 
 COLORS = {
     "object": 0x8FB8DE,
@@ -182,7 +183,7 @@ def _swatch(color: int, text: str) -> str:
     return f'<span class="sw" style="background:#{color:06x}"></span>{html.escape(text)}'
 
 
-def _legend(sol: Solution, info: SceneInfo) -> str:
+def _legend(sol: Solution, info: SceneInfo, prefix: tuple[str, ...] = ()) -> str:
     post = sol.posture
     lines = [f"<b>{html.escape(sol.scene.title or sol.object.name)}</b>"]
     model = "Coulomb friction" if post.friction is not None else "push or pull (Ito et al. 2009)"
@@ -225,8 +226,8 @@ def _legend(sol: Solution, info: SceneInfo) -> str:
     lines.append(
         "show: "
         + " ".join(
-            f'<label><input type="checkbox" checked data-path="{path}" '
-            f"onchange=\"viewer.set_property(['meshcat', '{path}'], 'visible', this.checked)\">{text}</label>"
+            f'<label><input type="checkbox" checked data-path="{path}" onchange="viewer.set_property('
+            f"{_js_path(*prefix, path)}, 'visible', this.checked)\">{text}</label>"
             for path, text in toggles
         )
     )
@@ -368,10 +369,7 @@ def build_scene(vis: Any, sol: Solution) -> SceneInfo:
     radius = float(np.linalg.norm(points - target, axis=1).max())
     offset = CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION) * CAMERA_DISTANCE * radius
     vis.set_transform(_pose(np.eye(3), -target))
-    vis_root = _root(vis)
-    vis_root["/Cameras/default/rotated/<object>"].set_property("position", [offset[0], offset[2], -offset[1]])
-    vis_root["/Axes"].set_property("visible", False)  # the COM sits at the origin: no triad there
-    vis_root["/Grid"].set_property("visible", False)  # nothing rests on a floor here
+    _camera(vis, offset)
     animations = _animate(vis, sol) if sol.check is not None else ()
     return SceneInfo(
         force_scale=scale,
@@ -428,6 +426,19 @@ def _animate(vis: Any, sol: Solution) -> tuple[str, ...]:
     return tuple(names)
 
 
+def _camera(vis: Any, offset: np.ndarray) -> None:
+    """Put meshcat's camera at ``offset`` from the origin it looks at; hide the axes and grid."""
+    vis_root = _root(vis)
+    vis_root["/Cameras/default/rotated/<object>"].set_property("position", [offset[0], offset[2], -offset[1]])
+    vis_root["/Axes"].set_property("visible", False)  # the COM sits at the origin: no triad there
+    vis_root["/Grid"].set_property("visible", False)  # nothing rests on a floor here
+
+
+def _js_path(*parts: str) -> str:
+    """A meshcat path as the JavaScript array the viewer's set_property takes."""
+    return "[" + ", ".join(f"'{p}'" for p in ("meshcat", *parts)) + "]"
+
+
 def _root(vis: Any) -> Any:
     """A view of the same window at the tree's root (for /Cameras, /Axes, /Grid)."""
     from meshcat.path import Path
@@ -447,28 +458,79 @@ def scene_html(sol: Solution) -> tuple[str, SceneInfo]:
     window = RecordingWindow()
     vis = Visualizer(window=window)
     info = build_scene(vis, sol)
+    title = f"handpose: {sol.scene.title or sol.object.name}"
+    return _page(window, title, _legend(sol, info), info.animations), info
+
+
+def _page(window: RecordingWindow, title: str, legend: str, animation_names: tuple[str, ...]) -> str:
+    """The page of a recorded scene: meshcat's viewer, the commands and animations inline."""
     commands = window.commands()
-    uris = ",\n".join(
-        '"data:application/octet-binary;base64,' + base64.b64encode(c).decode("ascii") + '"' for c in commands
-    )
+    uris = ",\n".join(_data_uri(c) for c in commands)
     viewer_js = (files("meshcat") / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
     viewer_js = viewer_js.replace("</script", "<\\/script")
     animations = ",\n".join(
-        f"{json.dumps(name)}: "
-        + '"data:application/octet-binary;base64,'
-        + base64.b64encode(c).decode("ascii")
-        + '"'
-        for name, c in zip(info.animations, window.animations)
+        f"{json.dumps(name)}: {_data_uri(c)}" for name, c in zip(animation_names, window.animations)
     )
-    page = PAGE.format(
-        title=html.escape(f"handpose: {sol.scene.title or sol.object.name}"),
-        legend=_legend(sol, info),
+    return PAGE.format(
+        title=html.escape(title),
+        legend=legend,
         viewer_js=viewer_js,
         count=len(commands),
         commands="[\n" + uris + "\n]",
         animations="{\n" + animations + "\n}",
     )
-    return page, info
+
+
+def _data_uri(command: bytes) -> str:
+    return '"data:application/octet-binary;base64,' + base64.b64encode(command).decode("ascii") + '"'
+
+
+def plan_html(plan: Plan) -> str:
+    """One self-contained page with a plan's grasps and a control to switch between them."""
+    from meshcat.visualizer import Visualizer
+
+    window = RecordingWindow()
+    vis = Visualizer(window=window)
+    legends, options, names = [], [], []
+    infos = []
+    for rank, sol in enumerate(plan.grasps, 1):
+        path = f"grasp{rank}"
+        info = build_scene(vis[path], sol)
+        infos.append(info)
+        if rank > 1:
+            vis[path].set_property("visible", False)
+        style = "" if rank == 1 else ' style="display:none"'
+        legends.append(f'<div class="grasp" id="legend-{path}"{style}>{_legend(sol, info, (path,))}</div>')
+        hand = "" if sol.hand is None else (", hand ok" if sol.hand.holds else ", hand FAILS")
+        options.append(f'<option value="{rank}">{rank}: V = {sol.posture.cost:.4g} N&sup2;{hand}</option>')
+        names.extend(f"{rank} {a}" for a in info.animations)
+    if infos:  # the camera framed on the best grasp
+        first = infos[0]
+        _camera(vis, first.camera - first.target)
+    count = len(plan.grasps)
+    switch = (
+        f"<b>{html.escape(plan.scene.title or plan.object.name)}</b>: {count} best grasps; show "
+        f'<select id="handpose-grasp" onchange="handposeShow(this.value, {count})">'
+        f"{''.join(options)}</select>"
+    )
+    page = _page(
+        window, f"handpose plan: {plan.scene.title or plan.object.name}", switch + "".join(legends), ()
+    )
+    script = """<script>
+function handposeShow(rank, count) {
+  for (var k = 1; k <= count; k++) {
+    viewer.set_property(['meshcat', 'grasp' + k], 'visible', k == rank);
+    document.getElementById('legend-grasp' + k).style.display = k == rank ? '' : 'none';
+  }
+}
+</script>
+</body>"""
+    return page.replace("</body>", script, 1)
+
+
+def export_plan_html(plan: Plan, path: str) -> None:
+    """Write a plan's page to ``path`` atomically."""
+    write_atomic(path, plan_html(plan))
 
 
 def export_html(sol: Solution, path: str) -> SceneInfo:

@@ -1,0 +1,592 @@
+"""Choose the grasp: contact sets sampled on the surface, ranked by their friction optimum.
+
+``plan`` answers "how should this object be held" from a mesh alone. Stages:
+
+1. **Sample** contact sets the hand could make. With a hand: the thumb on a point drawn
+   uniformly over the hull's area, the two fingers opposite it (antipodal style: the exit
+   point of a ray from the thumb along its inward normal, tilted within the friction cone),
+   side by side along a random tangent, at a spacing the index and middle fingers can
+   take; the thumb-to-fingers aperture and the spacing ranges come from the hand model
+   (:func:`hand_reach`: its fingers' reachable opposing configurations), not from
+   constants. Without a hand: the same opposition with a spacing relative to the object's
+   size, and a share of fully random triples (point fingers need no opposition).
+2. **Screen** every candidate at once: the least cost over a coarse set of postures, one
+   batched cone program for all (:func:`handpose.friction.least_costs`); candidates that
+   hold at no coarse posture are dropped.
+3. **Exact** global posture optimization, best screened first, for every candidate whose
+   screened cost is within ``EXACT_WITHIN`` of the best exact cost so far (the screen is
+   an upper bound of each candidate's optimum, a few per cent above it).
+4. **Refine around the best**: in rounds of ever smaller moves, the best exact candidates
+   are perturbed locally, screened and optimized exactly too (candidates are spent where
+   they pay).
+5. **Realize**: each exactly ranked candidate is solved by the same pipeline as
+   ``handpose solve`` of its contacts (posture, hand IK, joint torques, torque-limited
+   posture), best first, until ``top`` of them hold; with ``check``, each is simulated and
+   those that do not hold are dropped.
+
+Deterministic: the same input and seed give the same plan, byte for byte.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .exceptions import InputError
+from .objects import RigidObject
+from .scene import Scene
+
+DEFAULT_TOP = 5
+DEFAULT_CANDIDATES = 400  # without a hand; with one (IK is the costly test), HAND_CANDIDATES
+HAND_CANDIDATES = 1000
+DEFAULT_MU = 0.5  # the plan ranks by the friction optimum: a coefficient is needed
+COARSE_DIRECTIONS = 64  # postures of the screen
+RANDOM_SHARE = 0.3  # fully random triples among the first samples ...
+CLUSTER_SHARE = 0.2  # ... three fingers on one side (resting on them) ...; the rest oppose
+LOCAL_SEEDS = 6  # best exact candidates refined locally ...
+LOCAL_SHARE = 0.3  # ... with this share of the candidate budget ...
+LOCAL_STEPS = (0.1, 0.04, 0.015)  # [object sizes] ... in rounds moving the contacts this far
+LOCAL_EXACT = 1 / 64  # exact optimizations per round at most, a share of the candidates
+EXACT_WITHIN = 1.2  # exact optimization for screened costs up to this x the best exact one
+MAX_EXACT = 1 / 16  # exact optimizations of the first screen at most, a share of the candidates
+MIN_EXACT = 24  # ... and at least this many
+POINT_SPACING = (0.15, 0.6)  # [object sizes] finger spacing without a hand
+REACH_SAMPLES = 4000  # finger configurations sampled to find a hand's reach
+REACH_PERCENTILES = (2.0, 98.0)  # of the opposing configurations' apertures and spacings
+SPACING_SLACK = 0.002  # [m] index and middle tips stay this much farther apart than touching
+PROGRESS_EVERY = 0.25  # [s] between progress reports
+
+
+@dataclass(frozen=True)
+class Reach:
+    """What a hand's thumb and two fingers can span when they oppose each other.
+
+    Attributes:
+        aperture: (lo, hi) distance from the thumb's tip centre to the midpoint of the
+            index and middle tip centres [m].
+        spacing: (lo, hi) distance between the index and middle tip centres [m].
+        tip_radius: fingertip radius [m].
+    """
+
+    aperture: tuple[float, float]
+    spacing: tuple[float, float]
+    tip_radius: float
+
+    @property
+    def width(self) -> tuple[float, float]:
+        """(lo, hi) object widths between the thumb's and the fingers' contacts [m]."""
+        return self.aperture[0] - 2 * self.tip_radius, self.aperture[1] - 2 * self.tip_radius
+
+
+@functools.lru_cache(maxsize=8)
+def _reach(path: Path) -> Reach:
+    import pinocchio as pin
+
+    from .hand import load_hand
+
+    hand = load_hand(path)
+    model, data = hand.model, hand.model.createData()
+    rng = np.random.default_rng(0)  # the hand's reach does not depend on the plan's seed
+    joints = [j for f in ("thumb", "index", "middle") for j in hand.spec.fingers[f].joints]
+    rows = [hand.idx_q[j] for j in joints]
+    lo, hi = hand.lower[rows], hand.upper[rows]
+    pad = hand.spec.pad_axis
+    apertures, spacings = [], []
+    q = hand.neutral()
+    for _ in range(REACH_SAMPLES):
+        q[rows] = rng.uniform(lo, hi)
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        P, R = hand.grasp_tips(data)
+        pads = R @ pad
+        mid = 0.5 * (P[1] + P[2])
+        v = mid - P[0]
+        dist = float(np.linalg.norm(v))
+        v /= dist
+        # opposing: the thumb's pad faces the fingers' pads, and each faces the other side
+        if min(-pads[0] @ pads[1], -pads[0] @ pads[2], pads[0] @ v, -pads[1] @ v, -pads[2] @ v) > 0.5:
+            apertures.append(dist)
+            spacings.append(float(np.linalg.norm(P[1] - P[2])))
+    r = hand.spec.tip_radius
+    a = np.percentile(apertures, REACH_PERCENTILES)
+    s = np.percentile(spacings, REACH_PERCENTILES)
+    return Reach((float(a[0]), float(a[1])), (max(float(s[0]), 2 * r + SPACING_SLACK), float(s[1])), r)
+
+
+def hand_reach(name: str | Path) -> Reach:
+    """The reach of a hand (cached): sampled opposing configurations of its fingers.
+
+    Finger joint angles are drawn uniformly within their limits (a fixed seed); a
+    configuration opposes when the thumb's pad faces the index and middle pads across the
+    gap between them. The 2nd and 98th percentiles of those configurations' apertures and
+    spacings are the ranges.
+    """
+    from .hand import hand_path
+
+    return _reach(hand_path(name))
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The best grasps of an object, ranked, and what each stage kept.
+
+    Attributes:
+        scene: the request (its contacts are not used).
+        object: the object.
+        settings: hand, mu, margin, min_normal, top, candidates, seed (as used).
+        stages: how many candidates each stage kept: ``sampled``, ``feasible`` (hold at
+            some screened posture), ``exact`` (optimized exactly), ``reachable`` (a valid
+            hand configuration), ``torque_ok`` (within the torque limits), ``checked`` and
+            ``held`` (the physics check).
+        grasps: the kept grasps, best (least cost) first, each a complete solution.
+        reason: why no grasp survived, or None.
+        timings: seconds per stage.
+        screened: every screened contact set (n, 3, 3) (on the hull) with its screened
+            cost (n,) [N^2] (inf: holds at no screened posture), for benchmarks and tools.
+    """
+
+    scene: Scene
+    object: RigidObject
+    settings: dict[str, Any]
+    stages: dict[str, int]
+    grasps: tuple[Any, ...]
+    reason: str | None = None
+    timings: dict[str, float] = field(default_factory=dict, compare=False)
+    screened: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def realized(self) -> bool:
+        """Whether at least one grasp survived."""
+        return bool(self.grasps)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON document (schema 2, ``kind: "plan"``; see the README)."""
+        from .report import plan_dict
+
+        return plan_dict(self)
+
+
+class _Surface:
+    """Area-uniform points on the hull and ray exits through it."""
+
+    def __init__(self, obj: RigidObject):
+        hull = obj.hull
+        self.vertices = np.asarray(hull.vertices)
+        self.faces = np.asarray(hull.faces)
+        self.normals = np.asarray(hull.face_normals)
+        self.offsets = np.einsum("ij,ij->i", self.normals, self.vertices[self.faces[:, 0]])
+        area = np.asarray(hull.area_faces)
+        self.cdf = np.cumsum(area) / area.sum()
+
+    def sample(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(points (k, 3), their facets' normals (k, 3)), uniform over the area."""
+        f = np.minimum(np.searchsorted(self.cdf, rng.random(k)), len(self.faces) - 1)
+        a, b = rng.random(k), rng.random(k)
+        flip = a + b > 1
+        a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+        tri = self.vertices[self.faces[f]]
+        p = tri[:, 0] + a[:, None] * (tri[:, 1] - tri[:, 0]) + b[:, None] * (tri[:, 2] - tri[:, 0])
+        return p, self.normals[f]
+
+    def exit(self, p: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(exit points, their facets' normals) of rays p + t d (d unit) leaving the hull."""
+        rate = d @ self.normals.T  # (k, F)
+        room = self.offsets[None] - p @ self.normals.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(rate > 1e-12, room / rate, np.inf)
+        j = np.argmin(t, axis=1)
+        tj = t[np.arange(len(p)), j]
+        return p + tj[:, None] * d, self.normals[j]
+
+
+def _tangent(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Random unit vectors orthogonal to each row of n."""
+    r = rng.normal(size=n.shape)
+    r -= np.einsum("ij,ij->i", r, n)[:, None] * n
+    return r / np.linalg.norm(r, axis=1, keepdims=True)
+
+
+def _tilt(d: np.ndarray, angle: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Directions d tilted by the given angles towards random perpendicular directions."""
+    t = _tangent(d, rng)
+    out = d * np.cos(angle)[:, None] + t * np.sin(angle)[:, None]
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+@dataclass
+class _Sampled:
+    points: list[np.ndarray] = field(default_factory=list)
+    too_small: int = 0
+    too_large: int = 0
+    widths: list[float] = field(default_factory=list)
+
+
+def _opposed(
+    surface: _Surface,
+    k: int,
+    rng: np.random.Generator,
+    reach: Reach | None,
+    size: float,
+    cone: float,
+    out: _Sampled,
+) -> None:
+    """Thumb on the surface, two fingers side by side opposite it (see the module docstring)."""
+    p, n = surface.sample(rng, k)
+    d = _tilt(-n, cone * np.sqrt(rng.random(k)), rng)  # within the (planned) friction cone
+    q, nq = surface.exit(p - 1e-9 * size * n, d)
+    width = np.linalg.norm(q - p, axis=1)
+    if reach is not None:
+        lo, hi = reach.width
+        spacing = rng.uniform(*reach.spacing, size=k)
+    else:
+        lo, hi = 0.0, math.inf
+        spacing = rng.uniform(*POINT_SPACING, size=k) * size
+    t = _tangent(nq, rng)
+    for i in range(k):
+        out.widths.append(float(width[i]))
+        if width[i] < lo:
+            out.too_small += 1
+            continue
+        if width[i] > hi:
+            out.too_large += 1
+            continue
+        half = 0.5 * spacing[i] * t[i]
+        out.points.append(np.array([p[i], q[i] + half, q[i] - half]))
+
+
+def _random(surface: _Surface, k: int, rng: np.random.Generator, out: _Sampled) -> None:
+    """Three points uniform over the area (no structure: what a plain random search tries)."""
+    p, _ = surface.sample(rng, 3 * k)
+    out.points.extend(p.reshape(k, 3, 3))
+
+
+def _clustered(
+    surface: _Surface, k: int, rng: np.random.Generator, spread: tuple[float, float], out: _Sampled
+) -> None:
+    """Three fingers on one side, spread around a point (the object resting on them, a tray).
+
+    The second and third contacts are moved from the first along tangents at least 60 deg
+    apart, by distances within ``spread`` [m], then projected onto the hull.
+    """
+    p, n = surface.sample(rng, k)
+    t1 = _tangent(n, rng)
+    t2 = np.cross(n, t1)
+    a = rng.uniform(math.pi / 3, math.pi, k)
+    t3 = t1 * np.cos(a)[:, None] + t2 * np.sin(a)[:, None]
+    d1, d2 = rng.uniform(*spread, size=k), rng.uniform(*spread, size=k)
+    out.points.extend(np.stack([p, p + d1[:, None] * t1, p + d2[:, None] * t3], axis=1))
+
+
+def _local(best: list[np.ndarray], k: int, rng: np.random.Generator, step: float) -> list[np.ndarray]:
+    """The k perturbations of the best contact sets: each contact moved by ~step [m], then projected."""
+    out = []
+    for i in range(k):
+        base = best[i % len(best)]
+        out.append(base + rng.normal(scale=step / math.sqrt(3), size=base.shape))
+    return out
+
+
+def _size_reason(obj: RigidObject, reach: Reach, sampled: _Sampled, hand: str) -> str:
+    """Why no sampled contact set fits the hand, naming the sizes."""
+    lo, hi = reach.width
+    widths = np.array(sampled.widths) if sampled.widths else np.array([obj.size])
+    if sampled.too_small >= sampled.too_large:
+        return (
+            f"the object is too small for hand '{hand}': {np.max(widths) * 1000:.3g} mm across at most where "
+            f"the thumb opposes the fingers, and they close to no less than {lo * 1000:.3g} mm between "
+            f"the pads (object {obj.size * 1000:.3g} mm in size)"
+        )
+    return (
+        f"the object is too large for hand '{hand}': {np.min(widths) * 1000:.3g} mm across at least where "
+        f"the thumb opposes the fingers, and they open to no more than {hi * 1000:.3g} mm between the "
+        f"pads (object {obj.size * 1000:.3g} mm in size)"
+    )
+
+
+def default_candidates(hand: Any) -> int:
+    """The default candidate count: more with a hand, whose IK decides what is kept."""
+    return DEFAULT_CANDIDATES if hand in (None, "none") else HAND_CANDIDATES
+
+
+def _check_counts(top: Any, candidates: Any, seed: Any) -> tuple[int, int, int]:
+    def whole(name: str, value: Any, lo: int) -> int:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise InputError(f"{name} must be a whole number, got {value!r}")
+        if value < lo:
+            raise InputError(f"{name} must be at least {lo}, got {value}")
+        return int(value)
+
+    return whole("top", top, 1), whole("candidates", candidates, 1), whole("seed", seed, 0)
+
+
+def plan(
+    scene: Scene,
+    top: int = DEFAULT_TOP,
+    candidates: int | None = None,
+    seed: int = 0,
+    *,
+    check: bool = False,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> Plan:
+    """Find the best grasps of the scene's object: contacts, posture and hand configuration.
+
+    Args:
+        scene: the object, hand, friction (mu, default 0.5), margins and gravity; its
+            contacts and posture are not used.
+        top: how many grasps to return at most.
+        candidates: contact sets to sample (the local refinement's included); default
+            ``DEFAULT_CANDIDATES``, or ``HAND_CANDIDATES`` with a hand.
+        seed: the sampler's seed (same seed, same plan).
+        check: simulate each returned grasp in MuJoCo and drop those that do not hold.
+        progress: called as ``progress(stage, done, total)`` while it runs.
+
+    Returns:
+        The plan; ``grasps`` is empty (with a ``reason``) when no candidate survives.
+
+    Raises:
+        HandposeError: bad input (mesh, values, unknown hand); InputError for a bad top,
+            candidates or seed.
+    """
+    from .friction import FrictionModel, fibonacci_sphere, least_costs, optimize_posture
+    from .grasp import build_grasp
+    from .objects import load_object
+    from .pipeline import check as run_check
+    from .pipeline import check_scene, planning_margins, solve_object
+
+    if candidates is None:
+        candidates = default_candidates(scene.hand)
+    top, candidates, seed = _check_counts(top, candidates, seed)
+    if scene.object is None:
+        raise InputError("no object given: pass --object NAME|PATH or set 'object' in the scene")
+    scene = dataclasses.replace(
+        scene, mu=DEFAULT_MU if scene.mu is None else scene.mu, contacts=None, posture=None
+    )
+    check_scene(scene)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    obj = load_object(scene.object, scale=scene.scale, mass=scene.mass, density=scene.density)
+    timings["load"] = time.perf_counter() - t0
+    g = float(scene.gravity)
+    margin, min_normal = planning_margins(scene, obj.mass * g)
+    hand = None if scene.hand in (None, "none") else scene.hand
+    settings = {
+        "hand": "none" if hand is None else str(scene.hand),
+        "mu": scene.mu,
+        "margin": margin,
+        "min_normal": min_normal,
+        "top": top,
+        "candidates": candidates,
+        "seed": seed,
+    }
+    stages = dict.fromkeys(("sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"), 0)
+    reporter = _Progress(progress)
+    rng = np.random.default_rng(seed)
+    surface = _Surface(obj)
+    reach = hand_reach(hand) if hand is not None else None
+    cone = math.atan(float(np.min(np.atleast_1d(scene.mu))) / margin)
+
+    # 1. sample
+    t = time.perf_counter()
+    first = candidates - int(LOCAL_SHARE * candidates) if candidates > 2 * LOCAL_SEEDS else candidates
+    sampled = _Sampled()
+    spread = (
+        (reach.spacing[0], reach.aperture[1]) if reach is not None else (np.array(POINT_SPACING) * obj.size)
+    )
+    _random(surface, int(RANDOM_SHARE * first), rng, sampled)
+    _clustered(surface, int(CLUSTER_SHARE * first), rng, tuple(spread), sampled)
+    attempts = 0
+    while len(sampled.points) < first and attempts < 20:  # the aperture rejects some
+        _opposed(surface, 2 * (first - len(sampled.points)), rng, reach, obj.size, cone, sampled)
+        attempts += 1
+    points = sampled.points[:first]
+    timings["sample"] = time.perf_counter() - t
+    if not points:
+        reason = _size_reason(obj, reach, sampled, settings["hand"]) if reach is not None else "no candidate"
+        return Plan(scene, obj, settings, stages, (), reason, timings)
+
+    # 2. screen (and 3. refine around the best)
+    t = time.perf_counter()
+    U = fibonacci_sphere(COARSE_DIRECTIONS)
+    pool: list[Any] = []  # (screened cost, order, grasp, friction model)
+
+    def screen(batch: list[np.ndarray]) -> None:
+        models, grasps = [], []
+        for p in batch:
+            grasp = _grasp(obj, p, build_grasp)
+            if grasp is None:
+                continue
+            grasps.append(grasp)
+            models.append(FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal))
+            reporter("screen", len(pool) + len(grasps), candidates)
+        stages["sampled"] += len(batch)
+        if not models:
+            return
+        costs, _ = least_costs(models, U)
+        for cost, grasp, model in zip(costs, grasps, models):
+            pool.append((float(cost), len(pool), grasp, model))
+
+    exact: list[tuple[float, int]] = []  # (exact cost, index into pool)
+    state = {"best": math.inf, "t_exact": 0.0}
+
+    solved: dict[int, Any] = {}  # pool index -> its pipeline solution (hand, torques included)
+
+    def realize(k: int) -> Any:
+        if k not in solved:
+            positions = np.array(pool[k][2].contacts.positions)
+            solved[k] = solve_object(obj, dataclasses.replace(scene, contacts=positions))
+        return solved[k]
+
+    def optimize(first_new: int, budget: int) -> None:
+        """Exact optimization of the new pool entries, best screened first, near the best."""
+        t_start = time.perf_counter()
+        for cost, k in sorted((c, k) for c, k, _, _ in pool[first_new:] if math.isfinite(c)):
+            if cost > EXACT_WITHIN * state["best"] or budget <= 0:
+                break
+            budget -= 1
+            stages["exact"] += 1
+            reporter("exact", stages["exact"], first_budget)
+            if hand is None:
+                found = optimize_posture(pool[k][3])
+                value = float(found.cost) if found.feasible else math.inf
+            else:  # with a hand what counts is what it holds: the whole pipeline, IK included
+                sol = realize(k)
+                value = float(sol.posture.cost) if sol.realized else math.inf
+            if math.isfinite(value):
+                exact.append((value, k))
+                state["best"] = min(state["best"], value)
+        state["t_exact"] += time.perf_counter() - t_start
+
+    def seeds() -> list[np.ndarray]:
+        """The best exact candidates the hand can hold (all of them without a hand)."""
+        out = []
+        for _, k in sorted(exact)[: 2 * LOCAL_SEEDS]:
+            if hand is None or realize(k).realized:
+                out.append(np.asarray(pool[k][2].contacts.positions))
+            if len(out) == LOCAL_SEEDS:
+                break
+        return out
+
+    first_budget = max(MIN_EXACT, int(MAX_EXACT * candidates))
+    screen(points)
+    optimize(0, first_budget)
+    # 3. refine around the best: rounds of ever smaller moves around the best exact ones
+    rounds = LOCAL_STEPS if candidates > len(points) else ()
+    for r, step in enumerate(rounds):
+        per_round = (candidates - len(points)) // len(rounds) + (r == 0) * (
+            (candidates - len(points)) % len(rounds)
+        )
+        best = seeds()
+        if not best or per_round <= 0:
+            break
+        first_new = len(pool)
+        screen(_local(best, per_round, rng, step * obj.size))
+        optimize(first_new, max(MIN_EXACT // 4, int(LOCAL_EXACT * candidates)))
+    stages["feasible"] = sum(1 for c, _, _, _ in pool if math.isfinite(c))
+    exact.sort()
+    timings["exact"] = state["t_exact"]
+    timings["screen"] = time.perf_counter() - t - state["t_exact"]
+
+    # 5. realize (hand, torques) and check
+    t = time.perf_counter()
+    grasps = []
+    for n_done, (_, k) in enumerate(exact):
+        if len(grasps) >= top:
+            break
+        sol = realize(k)
+        reporter("hand" if hand is not None else "solve", n_done + 1, len(exact))
+        if sol.realized:
+            grasps.append(sol)
+    timings["realize"] = time.perf_counter() - t
+    if hand is None:
+        stages["reachable"] = stages["torque_ok"] = len(grasps)
+    else:  # every candidate the pipeline solved with the hand
+        hands = [sol.hand for sol in solved.values() if sol.hand is not None]
+        stages["reachable"] = sum(h.ok for h in hands)
+        stages["torque_ok"] = sum(h.holds for h in hands)
+    if check and grasps:
+        t = time.perf_counter()
+        checked = []
+        for i, sol in enumerate(grasps):
+            done = run_check(sol)
+            reporter("check", i + 1, len(grasps))
+            stages["checked"] += 1
+            if done.realized:
+                stages["held"] += 1
+                checked.append(done)
+        grasps = checked
+        timings["check"] = time.perf_counter() - t
+    grasps.sort(key=lambda s: (s.posture.cost, _key(s)))
+    reason = None
+    if not grasps:
+        misfits = sampled.too_small + sampled.too_large
+        if reach is not None and misfits > len(sampled.points):  # most opposed samples did not fit
+            reason = _size_reason(obj, reach, sampled, settings["hand"])
+        else:
+            reason = _no_grasp_reason(stages, hand, check)
+    reporter.close()
+    screened = (
+        np.array([np.asarray(c[2].contacts.positions) for c in pool]).reshape(-1, 3, 3),
+        np.array([c[0] for c in pool]),
+    )
+    return Plan(scene, obj, settings, stages, tuple(grasps), reason, timings, screened)
+
+
+def _key(sol: Any) -> tuple[float, ...]:
+    """A tie-breaker that does not depend on the order of evaluation."""
+    return tuple(np.asarray(sol.contacts.positions).ravel().tolist())
+
+
+def _grasp(obj: RigidObject, points: np.ndarray, build_grasp: Any) -> Any:
+    """The grasp of a candidate contact set, or None when its contacts are unusable."""
+    import warnings
+
+    from .contacts import project_contacts
+    from .exceptions import HandposeError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # 'touches air' on a concave mesh: judged by the ranking
+            return build_grasp(obj, project_contacts(obj, points))
+    except HandposeError:  # coincident, collinear or too far after a perturbation
+        return None
+
+
+def _no_grasp_reason(stages: dict[str, int], hand: str | None, check: bool) -> str:
+    if stages["feasible"] == 0:
+        return (
+            f"none of the {stages['sampled']} candidate contact sets can hold the object at any posture "
+            "with this friction and these margins: try a larger mu or a smaller margin"
+        )
+    if hand is not None and stages["reachable"] == 0:
+        return f"the hand '{hand}' reaches none of the {stages['exact']} best contact sets"
+    if hand is not None and stages["torque_ok"] == 0:
+        return f"every grasp the hand '{hand}' reaches needs more joint torque than its limits"
+    if check:
+        return f"none of the {stages['checked']} grasps holds in the physics check"
+    return "no candidate survived"
+
+
+class _Progress:
+    """Reports progress to a callback, at most every PROGRESS_EVERY seconds."""
+
+    def __init__(self, callback: Callable[[str, int, int], None] | None):
+        self.callback = callback
+        self.last = -math.inf
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        now = time.perf_counter()
+        if self.callback is not None and (now - self.last >= PROGRESS_EVERY or done == total):
+            self.last = now
+            self.callback(stage, done, total)
+
+    def close(self) -> None:
+        if self.callback is not None:
+            self.callback("done", 1, 1)
