@@ -4,7 +4,8 @@ Run: ``make bench`` or ``.venv/bin/python bench/bench_plan.py [--quick]``. On th
 objects, with the pipeline's defaults (mu 0.5, S = 2, FN = Mg), it prints
 
 1. speed: a whole plan with the Allegro hand and without, and candidates per second of
-   each stage (screen, exact optimization, realize: pipeline solve with IK and torques);
+   each stage (screen; exact: the global posture optimization, with the hand the whole
+   pipeline with IK and torques; realize: the pipeline solve of the kept grasps);
 2. quality:
    - exhaustive: every screened candidate of the plan optimized exactly (and, with the
      hand, realized): the plan's top-1 must be the best of its own set (ratio ~1);
@@ -100,7 +101,8 @@ def main() -> None:
             rate = lambda n, s: f"{n / max(s, 1e-9):6.0f}/s"  # noqa: E731
             print(
                 f"{name:<9} {hand:<14} {total:6.2f}s {rate(st['sampled'], tm['screen']):>12} "
-                f"{rate(st['exact'], tm['exact']):>11} {rate(max(1, len(result.grasps)), tm['realize']):>11}"
+                f"{rate(st['exact'], tm['exact']):>11} "
+                f"{(rate(max(1, len(result.grasps)), tm['realize']) if hand == 'none' else 'in exact'):>11}"
                 f"  {top1:9.4f} {top1 / exh:10.4f} {top1 / rand:10.4f}   (exhaustive {t_exh:.0f} s)"
             )
     print(

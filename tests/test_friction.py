@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 
 import cvxpy as cp
 import numpy as np
@@ -47,8 +48,12 @@ class Reference:
         """(feasible, optimal value) at push direction u; (None, None) if Clarabel gives up."""
         self.w.value = np.asarray(self.grasp.wrench(u, G))
         try:
-            self.problem.solve(solver=cp.CLARABEL)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # cvxpy's 'may be inaccurate': the status says it
+                self.problem.solve(solver=cp.CLARABEL)
         except cp.error.SolverError:  # near-degenerate random problems, not handpose's
+            return None, None
+        if self.problem.status.endswith("inaccurate"):  # the reference is unsure: no verdict
             return None, None
         ok = self.problem.status == "optimal"
         return ok, (self.problem.value if ok else math.inf)
@@ -78,6 +83,8 @@ def test_fixed_posture_matches_clarabel_on_random_grasps():
         feasible, cost = batch.feasible, batch.cost
         for k, u in enumerate(U):
             ok, value = ref.solve(u)
+            if ok is None:  # the reference gave no verdict
+                continue
             assert ok == feasible[k]
             single = model.solve(u)
             assert single.feasible == ok
