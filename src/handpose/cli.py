@@ -334,14 +334,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         else:
             export_plan_html(result, args.html)
             extra.append(f"page      {args.html} (top {len(result.grasps)} grasps)")
-    if args.json == "-":
-        sys.stdout.write(plan_json(result))
-    elif not args.quiet and args.html != "-":
-        sys.stdout.write(plan_summary(result) + "".join(line + "\n" for line in extra))
-    if not result.realized:
-        sys.stderr.write(f"error: not realized: {result.reason}\n")
-        return EXIT_UNREALIZED
-    return EXIT_OK
+    return _finish(args, lambda: plan_json(result), lambda: plan_summary(result), extra, result)
 
 
 def _progress_bar() -> Any:
@@ -460,12 +453,19 @@ def _write_outputs(sol: Any, args: argparse.Namespace) -> int:
 
         plot_posture_map(sol, args.plot)
         extra.append(f"plot      {args.plot}")
+    return _finish(args, lambda: to_json(sol), lambda: summary(sol), extra, sol)
+
+
+def _finish(
+    args: argparse.Namespace, json_text: Any, summary_text: Any, extra: list[str], result: Any
+) -> int:
+    """Print the JSON or the summary (with the written outputs); exit 3 when not realized."""
     if args.json == "-":
-        sys.stdout.write(to_json(sol))
+        sys.stdout.write(json_text())
     elif not args.quiet and args.html != "-":
-        sys.stdout.write(summary(sol) + "".join(line + "\n" for line in extra))
-    if not sol.realized:
-        sys.stderr.write(f"error: not realized: {sol.reason}\n")
+        sys.stdout.write(summary_text() + "".join(line + "\n" for line in extra))
+    if not result.realized:
+        sys.stderr.write(f"error: not realized: {result.reason}\n")
         return EXIT_UNREALIZED
     return EXIT_OK
 

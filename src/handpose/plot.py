@@ -120,7 +120,7 @@ def plot_posture_map(sol: Solution, path: str) -> PostureMap:
 
     pm = posture_map(sol)
     deg = 180.0 / math.pi
-    fig, ax = plt.subplots(figsize=(9.0, 5.0), dpi=110)
+    fig, ax = plt.subplots(figsize=(9.0, 5.4), dpi=110)
     cmap = plt.get_cmap("viridis").with_extremes(bad="#b0b0b0")
     values = pm.cost
     norm = None
@@ -136,47 +136,35 @@ def plot_posture_map(sol: Solution, path: str) -> PostureMap:
     ax.set_ylim(180, 0)
     ax.set_xticks(range(-180, 181, 45))
     ax.set_yticks(range(0, 181, 30))
-    marks = dict(ls="", clip_on=False, zorder=5)  # markers on the map's edges stay whole
+    marks = []  # (phi, theta) [rad], marker, size, face colour, label
     if pm.optimum is not None:
-        ax.plot(
-            pm.optimum[1] * deg,
-            pm.optimum[0] * deg,
-            marker="*",
-            ms=16,
-            mec="k",
-            mfc="w",
-            label="optimum",
-            **marks,
-        )
-    ax.plot(0.0, 0.0, marker="s", ms=9, mec="k", mfc="#e4572e", label="as loaded (u = +Z)", **marks)
+        marks.append((pm.optimum, "*", 16, "w", "optimum"))
+    marks.append(((0.0, 0.0), "s", 9, "#e4572e", "as loaded (u = +Z)"))
     if pm.model == "friction":
-        ax.plot(
-            pm.paper[1] * deg,
-            pm.paper[0] * deg,
-            marker="o",
-            ms=9,
-            mec="k",
-            mfc="#2e86ab",
-            label="paper's optimum (frictionless)",
-            **marks,
-        )
-        if np.ma.getmaskarray(pm.cost).any():
-            ax.plot([], [], marker="s", ms=9, mfc="#b0b0b0", mec="none", ls="", label="cannot hold")
+        marks.append((pm.paper, "o", 9, "#2e86ab", "paper's optimum (frictionless)"))
     else:
+        marks.append((pm.paper_opposite, "*", 14, "none", "equally good (u and -u)"))
+    for (phi, theta), marker, size, face, label in marks:
+        # clip_on=False: markers on the map's edges (theta = 180 deg, phi = 0) stay whole
         ax.plot(
-            pm.paper_opposite[1] * deg,
-            pm.paper_opposite[0] * deg,
-            marker="*",
-            ms=14,
+            theta * deg,
+            phi * deg,
+            marker=marker,
+            ms=size,
             mec="k",
-            mfc="none",
-            label="equally good (u and -u)",
-            **marks,
+            mfc=face,
+            ls="",
+            clip_on=False,
+            zorder=5,
+            label=label,
         )
-    ax.legend(loc="lower right", fontsize=8, framealpha=0.85)
+    if pm.model == "friction" and np.ma.getmaskarray(pm.cost).any():
+        ax.plot([], [], marker="s", ms=9, mfc="#b0b0b0", mec="none", ls="", label="cannot hold")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=4, fontsize=8, frameon=False)
     post = sol.posture
     model = (
-        f"Coulomb friction mu = {mu_text(post.friction.mu)}"
+        f"Coulomb friction mu = {mu_text(post.friction.mu)}, S = {post.friction.margin:g}, "
+        f"FN = {post.friction.min_normal:.3g} N"
         if post.friction is not None
         else "push or pull (Ito et al. 2009)"
     )
