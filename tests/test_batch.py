@@ -194,3 +194,13 @@ def _write(path: Path, data) -> Path:
     else:
         path.write_text(data)
     return path
+
+
+def test_an_object_over_its_timeout_is_a_row(tmp_path):
+    """A per-object timeout too short for a plan: a 'timeout' row, and the batch goes on."""
+    from handpose.batch import run_job
+
+    (tmp_path / "box.stl").write_bytes((ROOT / "objects" / "box.stl").read_bytes())
+    job = read_input(tmp_path, mass=0.3)[0]
+    rows = run_job(job, Settings(candidates=40, top=2, timeout=1e-6))
+    assert len(rows) == 1 and rows[0]["status"] == "timeout" and "1e-06 s" in rows[0]["error"]

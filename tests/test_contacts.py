@@ -278,3 +278,24 @@ def test_check_contact_geometry_scales_with_the_object_size():
     check_contact_geometry(pts * 1e-3, size=1e-3)  # a 1 mm object with 1 mm spacing: fine
     with pytest.raises(ContactError):
         check_contact_geometry(pts * 1e-3, size=10.0)
+
+
+def test_a_contact_over_a_concavity_warns_that_it_touches_air(tmp_path):
+    """A thick ring: a contact on its hull's top disc over the hole is ~2 cm from the real surface."""
+    import warnings as w
+
+    from handpose.exceptions import HandposeWarning
+
+    ring = trimesh.creation.annulus(r_min=0.02, r_max=0.035, height=0.05)
+    path = tmp_path / "ring.obj"
+    ring.export(path)
+    with w.catch_warnings():
+        w.simplefilter("ignore")
+        obj = load_object(path, mass=0.1)
+    with pytest.warns(
+        HandposeWarning, match=r"contact 1 lies on the convex hull of 'ring' up to \d+(\.\d+)? mm"
+    ):
+        project_contacts(obj, [[0.0, 0.0, 0.025], [0.035, 0.0, 0.0], [-0.03, 0.018, 0.0]])
+    with w.catch_warnings():  # contacts on the ring's own outer wall: no warning
+        w.simplefilter("error")
+        project_contacts(obj, [[0.0, 0.035, 0.0], [0.035, 0.0, 0.0], [-0.03, 0.018, 0.0]])

@@ -213,3 +213,13 @@ def test_the_page_plays_the_simulated_motion(tmp_path):
     assert info.animations == ("nominal", "push+x")
     page = path.read_text()
     assert 'id="handpose-case"' in page and "handposeAnimate" in page
+
+
+def test_plan_check_drops_what_falls_and_counts_it():
+    """`plan --check` simulates the kept grasps: checked and held are counted, each kept grasp holds."""
+    from handpose.planner import plan
+
+    result = plan(Scene(object="egg"), top=2, candidates=80, check=True)
+    assert result.stages["checked"] == 2 and result.stages["held"] == len(result.grasps)
+    for sol in result.grasps:
+        assert sol.check is not None and sol.check.case("nominal").held
