@@ -204,3 +204,19 @@ def test_an_object_over_its_timeout_is_a_row(tmp_path):
     job = read_input(tmp_path, mass=0.3)[0]
     rows = run_job(job, Settings(candidates=40, top=2, timeout=1e-6))
     assert len(rows) == 1 and rows[0]["status"] == "timeout" and "1e-06 s" in rows[0]["error"]
+
+
+def test_an_existing_scheduler_is_used(serial, tmp_path):
+    """--scheduler ADDRESS submits to a cluster that is already running; same table."""
+    import logging
+
+    from dask.distributed import LocalCluster
+
+    folder, reference, _ = serial
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, silence_logs=logging.ERROR
+    ) as cluster:
+        out = tmp_path / "remote.parquet"
+        summary = run_batch(read_input(folder, mass=0.2), SETTINGS, out, scheduler=cluster.scheduler_address)
+        assert summary.dashboard is None and summary.computed == 7
+    assert _table(out) == _table(reference)
