@@ -59,6 +59,18 @@ class Reference:
         return ok, (self.problem.value if ok else math.inf)
 
 
+def _agreeing(model, ref, U):
+    """(solution, reference value) at each direction both find feasible; the verdicts must agree."""
+    for u in U:
+        sol = model.solve(u)
+        ok, value = ref.solve(u)
+        if ok is None:  # the reference gave no verdict
+            continue
+        assert sol.feasible == ok
+        if ok:
+            yield sol, value
+
+
 def random_grasp(rng, n=3):
     """Contacts on a ball of radius 4 cm around an offset COM, outward normals."""
     d = rng.normal(size=(n, 3))
@@ -306,14 +318,7 @@ def test_frictionless_contacts_carry_no_tangential_force():
         mu[rng.choice(n, size=int(rng.integers(1, n)), replace=False)] = 0.0
         model = FrictionModel(grasp, mu, G)
         ref = Reference(grasp, mu)
-        for u in fibonacci_sphere(40):
-            sol = model.solve(u)
-            ok, value = ref.solve(u)
-            if ok is None:
-                continue
-            assert sol.feasible == ok
-            if not ok:
-                continue
+        for sol, value in _agreeing(model, ref, fibonacci_sphere(40)):
             f = np.asarray(sol.forces)
             normals = np.asarray(grasp.contacts.normals)
             fn = -np.einsum("ij,ij->i", f, normals)
@@ -395,14 +400,7 @@ def test_margins_hold_exactly_and_match_the_reference(margin, min_normal):
         mu = rng.uniform(0.4, 1.2, 3)
         model = FrictionModel(grasp, mu, G, margin=margin, min_normal=min_normal)
         ref = MarginReference(grasp, mu, margin, min_normal)
-        for u in fibonacci_sphere(16):
-            sol = model.solve(u)
-            ok, value = ref.solve(u)
-            if ok is None:
-                continue
-            assert sol.feasible == ok
-            if not ok:
-                continue
+        for sol, value in _agreeing(model, ref, fibonacci_sphere(16)):
             f = np.asarray(sol.forces)
             Mg = grasp.weight(G)
             fn = model.normal_forces(f)

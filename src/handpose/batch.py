@@ -337,7 +337,7 @@ def _write_part(folder: Path, key: str, rows: list[dict[str, Any]]) -> None:
 
 
 def _finished(folder: Path) -> set[str]:
-    """Keys whose part exists and reads as Parquet (a torn write never lands: they are atomic)."""
+    """Keys whose part exists (parts are written atomically, so one that exists is whole)."""
     if not folder.is_dir():
         return set()
     return {p.stem for p in folder.glob("*.parquet")}

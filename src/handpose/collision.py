@@ -66,6 +66,7 @@ class MeshGeometry:
 
         return fcl.CollisionObject(self.convex if convex else self.bvh, fcl_transform(pose))
 
+    @functools.cached_property
     def vertex_faces(self) -> tuple[np.ndarray, np.ndarray]:
         """(faces, start): the faces around vertex v are ``faces[start[v]:start[v + 1]]``."""
         order = np.argsort(self.faces.ravel(), kind="stable")

@@ -155,7 +155,7 @@ class _Projector:
         self._object = geometry.placed()
         self._size = obj.size
         # facets around each vertex, for refining near edges and vertices
-        self._vf_faces, self._vf_start = geometry.vertex_faces()
+        self._vf_faces, self._vf_start = geometry.vertex_faces  # built once per hull
 
     def _around(self, facet: int) -> np.ndarray:
         ids = [self._vf_faces[self._vf_start[v] : self._vf_start[v + 1]] for v in self.faces[facet]]
