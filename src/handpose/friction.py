@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -52,7 +53,7 @@ import numpy as np
 
 from . import _socp
 from ._util import mu_text, readonly, require_finite
-from .exceptions import NumericalError
+from .exceptions import HandposeWarning, NumericalError
 from .grasp import Grasp, internal_force_basis
 from .inputs import DEFAULT_GRAVITY, check_angles, check_gravity, check_mu, number
 from .posture import PostureResult, angles_of, closed_form_direction, direction_from_angles, rotation_to_world
@@ -171,6 +172,15 @@ class _Rows:
     def h(self, U: np.ndarray) -> np.ndarray:
         """(B, m) the rows' values at y = 0 for push directions U (B, 3)."""
         return U @ self.Su.T + self.s0
+
+
+@dataclass(frozen=True)
+class _Certificate:
+    """A point of a margin program: its evaluated margin [Mg], unit direction (or None) and y."""
+
+    margin: float
+    u: np.ndarray | None
+    y: np.ndarray
 
 
 class FrictionModel:
@@ -473,34 +483,79 @@ class FrictionModel:
         """Largest cone margin internal forces alone reach with |a| <= 1 (units of Mg).
 
         Positive: squeezing alone puts every contact strictly inside its cone, so every
-        posture is feasible (squeeze harder; a minimum normal force only needs more).
+        posture is feasible (squeeze harder; a minimum normal force only needs more). The
+        value is the margin of the squeeze found, evaluated from the rows (see
+        :func:`_margin`). NaN when the program did not converge.
         """
-        if self.free_dims == 0:
-            return -math.inf
-        C, dims = self._cone_block()
-        found = _margin(C @ self.Fy, np.zeros((len(C), 0)), np.array(dims, dtype=np.int64))
-        return math.nan if found is None else found[0]
+        found = self._squeeze
+        return math.nan if found is None else found.margin
 
     def posture_margin(self) -> tuple[float, np.ndarray | None]:
         """Largest margin over all (u, a) with |(u, a)| <= 1, and its direction.
 
         Positive: some postures are strictly feasible, the squeeze included (the direction
-        is one of them). NaN when the program did not converge (cones so narrow that it is
-        badly conditioned): then the sweep decides.
+        is one of them). The value is the margin of the point found, evaluated from the
+        rows (see :func:`_margin`). NaN when the program did not converge (cones so narrow
+        that it is badly conditioned): then the sweep decides.
+        """
+        found = self._posture
+        if found is None:
+            return math.nan, None
+        return found.margin, found.u
+
+    @functools.cached_property
+    def _squeeze(self) -> _Certificate | None:
+        """The squeeze with the largest margin (u None), or None when the program did not converge."""
+        if self.free_dims == 0:
+            return _Certificate(-math.inf, None, np.zeros(0))
+        C, dims = self._cone_block()
+        found = _margin(C @ self.Fy, np.zeros((len(C), 0)), np.array(dims, dtype=np.int64))
+        return None if found is None else _Certificate(found[0], None, found[1])
+
+    @functools.cached_property
+    def _posture(self) -> _Certificate | None:
+        """The (u, y) with the largest margin, scaled to |u| = 1, or None (no convergence).
+
+        The rows are homogeneous, so dividing (omega, y) by |omega| keeps every cone (the
+        squeeze row then reads f_n >= FN) and multiplies the margin by 1 / |omega| >= 1.
         """
         ru = self.Qu.shape[1]
         if ru == 0:
-            return -math.inf, None
+            return _Certificate(-math.inf, None, np.zeros(self.free_dims))
         Sw, Sy, dims = self._homogeneous_rows(ru)
         found = _margin(Sy, Sw, dims)
         if found is None:
-            return math.nan, None
+            return None
         margin, wy = found
-        omega = wy[:ru]
-        if np.linalg.norm(omega) < tol.rank:
-            return margin, None
-        u = self.Qu @ omega
-        return margin, u / np.linalg.norm(u)
+        omega, y = wy[:ru], wy[ru:]
+        norm = float(np.linalg.norm(omega))
+        if norm < tol.rank:  # the margin comes from the squeeze alone (y)
+            return _Certificate(margin, None, y)
+        return _Certificate(margin, self.Qu @ (omega / norm), y / norm)
+
+    def _certified_solution(self, found: _Certificate, u: np.ndarray | None = None) -> ForceSolution | None:
+        """Forces from a margin certificate: feasible by construction, not optimal.
+
+        A posture certificate gives the forces at its own direction; a squeeze certificate
+        holds at any allowed direction u once it is scaled up (doubled until the rows hold).
+        Returns None when the rows do not hold (only rounding could do that).
+        """
+        if found.u is not None:
+            u, y = found.u, found.y
+            candidates = [y]
+        else:
+            u = np.asarray(u, dtype=float)
+            u = u / np.linalg.norm(u)
+            candidates = [found.y * 2.0**k for k in range(64)]
+        h = self.rows.h(u[None])[0]
+        for y in candidates:
+            if _inside(h + self.rows.Sy @ y, self._cone_slices):
+                f = (self.Fu @ u + self.Fy @ y) * self.Mg
+                base = self.Phi_e @ u
+                cost = float(base @ base + y @ y) * self.Mg**2
+                a = self.Ap @ u + self.Z @ y
+                return ForceSolution(True, readonly(u), cost, readonly(f.reshape(-1, 3)), readonly(a))
+        return None
 
 
 def least_costs(models: list[FrictionModel], U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -593,10 +648,15 @@ def _null_space(M: np.ndarray) -> np.ndarray:
 
 
 def _margin(Cy: np.ndarray, Cw: np.ndarray, dims: np.ndarray) -> tuple[float, np.ndarray] | None:
-    """Max tau s.t. Cw w + Cy y - tau e in K, |(w, y)| <= 1; returns (tau, (w, y)).
+    """Max tau s.t. Cw w + Cy y - tau e in K, |(w, y)| <= 1; returns (margin, (w, y)).
 
-    e is the cones' identity (1 on each cone's axis). Always feasible and bounded; None
-    when the solver does not converge (cones of mu ~1e-6 make it badly conditioned).
+    e is the cones' identity (1 on each cone's axis). Always feasible and bounded, with
+    tau >= 0 at (w, y) = 0. The margin returned is not the solver's tau but the least cone
+    slack ``t - |v|`` of its point (w, y), evaluated from the rows: a lower bound on the
+    optimum that holds whatever the solver's accuracy. Where no point is strictly feasible
+    (the optimum is 0, the common degenerate case) it is at most a rounding error, on any
+    machine, where the solver's tau is off by up to its tolerance. None when the solver
+    does not converge (cones of mu ~1e-6 make it badly conditioned).
     """
     nw, ny = Cw.shape[1], Cy.shape[1]
     nv = nw + ny
@@ -617,7 +677,18 @@ def _margin(Cy: np.ndarray, Cw: np.ndarray, dims: np.ndarray) -> tuple[float, np
     status, x, _, _ = _socp.solve_one(np.zeros((nv + 1, nv + 1)), c, G, h, cone_dims)
     if status != _socp.OPTIMAL:
         return None
-    return float(x[nv]), x[:nv]
+    point = x[:nv] / max(1.0, float(np.linalg.norm(x[:nv])))  # into the ball, exactly
+    return _least_slack(Cw @ point[:nw] + Cy @ point[nw:], dims), point
+
+
+def _least_slack(s: np.ndarray, dims: np.ndarray) -> float:
+    """The least slack of s in the cones: min over cones of t (half-lines) and t - |v|."""
+    worst, o = math.inf, 0
+    for q in np.asarray(dims).tolist():
+        slack = s[o] if q == 1 else s[o] - math.sqrt(float(s[o + 1 : o + q] @ s[o + 1 : o + q]))
+        worst = min(worst, float(slack))
+        o += q
+    return worst
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:
@@ -793,12 +864,14 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
     evaluations = 0
     seed_u = None
     proven = model.torques is None  # the exact test applies (torque limits bound the squeeze)
+    certificate = model._squeeze if proven else None
     if proven and not model.squeeze_margin() > tol.cone_margin:
         evaluations += 2
         margin, seed_u = model.posture_margin()
+        certificate = model._posture
         if math.isnan(margin):
             proven = False  # the exact test did not converge: the sweep decides
-        elif margin <= tol.cone_margin or seed_u is None:
+        elif margin <= tol.cone_margin:
             return FrictionPosture(
                 False, None, None, None, 0.0, evaluations, _infeasible_reason(model, margin)
             )
@@ -837,6 +910,8 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
         evaluations += solves
         refined = min(refined, value)
         candidates.extend([u, U[i]])
+    if seed_u is not None:
+        candidates.append(seed_u)  # the margin's own direction holds by construction
     best = None
     for u in candidates:  # each candidate evaluated exactly; the refinement's own value is not trusted
         sol = model.solve(u)
@@ -855,7 +930,18 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
             "friction is too small to hold this grasp"
         )
         return FrictionPosture(False, None, None, None, fraction, evaluations, reason)
-    if best is None:  # the margin proved feasibility, so the seed direction holds
+    if best is None:  # the margin proved feasibility: its own point holds, not optimized
+        best = model._certified_solution(certificate, U[0])
+        if best is not None:
+            warnings.warn(
+                f"the posture search found no feasible direction although the grasp can hold "
+                f"(friction-cone margin {certificate.margin:.3g} x Mg): the forces returned are the "
+                "margin program's own, feasible but not the least",
+                HandposeWarning,
+                stacklevel=2,
+            )
+            return FrictionPosture(True, best.u, best.cost, best.forces, fraction, evaluations, None)
+    if best is None:  # not even the certificate holds: a bug
         raise NumericalError(
             "numerical failure: no feasible direction found although the feasibility margin is "
             "positive; this is a bug in handpose, please report it with the input"
@@ -875,8 +961,8 @@ def _infeasible_reason(model: FrictionModel, margin: float) -> str:
         planned = f" planned with margin {model.margin:g} and min_normal {model.min_normal:g} N"
     return (
         f"no gravity direction can be held with mu = {mu_text(model.mu)}{planned}: at every posture some "
-        f"contact would have to pull or slip (best friction-cone margin {margin:.3g} x Mg, it must "
-        "be positive); more friction, a smaller margin or other contacts are needed"
+        f"contact would have to pull or slip (best friction-cone margin {max(margin, 0.0):.3g} x Mg, it must "
+        f"exceed {tol.cone_margin:g}); more friction, a smaller margin or other contacts are needed"
     )
 
 

@@ -47,8 +47,12 @@ class Tolerances:
             counts as null (rank decisions, pseudo-inverses).
         cone_solve: relative accuracy of the exact cone programs (forces at a posture).
         cone_sweep: relative accuracy of the posture sweep, which only ranks directions.
-        cone_margin: friction-cone margin (in units of Mg) above which a grasp counts as
-            strictly feasible.
+        cone_margin: friction-cone margin (in units of Mg, over pushes and squeezes with
+            |(u, a)| <= 1) above which a grasp counts as able to hold. The margin is the
+            least cone slack of the margin program's point, evaluated from the rows (not
+            the solver's reported optimum), so a grasp without a strictly feasible posture
+            gets a rounding error, never more, on any machine; and it is far above the cone
+            solvers' accuracy, so the posture it certifies is feasible for them too.
         mu_zero: friction coefficient below which a contact is frictionless: no real
             contact is that slippery (lubricated steel is ~0.05), and narrower cones are a
             normal force to within the solvers' accuracy.
@@ -79,7 +83,7 @@ class Tolerances:
     rank: float = 1e-10
     cone_solve: float = 1e-9
     cone_sweep: float = 1e-6
-    cone_margin: float = 1e-9
+    cone_margin: float = 1e-6
     mu_zero: float = 1e-3
     refine: float = 1e-9
     ik_position: float = 1e-4
