@@ -12,7 +12,7 @@ import trimesh
 
 from handpose.exceptions import HandposeWarning, InputError, MeshError, UnknownName
 from handpose.inputs import DEFAULT_DENSITY
-from handpose.objects import load_object, shipped_objects
+from handpose.objects import load_object, object_from_mesh, shipped_objects
 
 from .conftest import ROOT, SHIPPED
 
@@ -150,6 +150,79 @@ def test_non_convex_ring_has_its_own_mass_properties(tmp_meshes):
     assert obj.mass == pytest.approx(1000.0 * obj.volume, rel=1e-12)
     # a thick-walled tube about its axis: m (r1^2 + r2^2) / 2
     assert obj.inertia[2, 2] == pytest.approx(obj.mass * (r1**2 + r2**2) / 2, rel=0.02)
+
+
+def t_junctions(mesh: trimesh.Trimesh, count: int) -> trimesh.Trimesh:
+    """The mesh with ``count`` edges split at their midpoint on one side only (T-junctions).
+
+    Face (a, b, c) becomes (a, m, c) and (m, b, c); its neighbour across a-b stays, and the
+    zero-area filler (a, b, m) closes the seam, as exporters write it: still watertight and
+    consistently wound, with ``count`` zero-area faces.
+    """
+    vertices = [np.asarray(v, dtype=float) for v in mesh.vertices]
+    faces = [list(f) for f in mesh.faces]
+    for k in range(count):
+        a, b, c = faces[7 * k]
+        vertices.append(0.5 * (vertices[a] + vertices[b]))
+        m = len(vertices) - 1
+        faces[7 * k] = [a, m, c]
+        faces += [[m, b, c], [a, b, m]]
+    return trimesh.Trimesh(np.array(vertices), np.array(faces), process=False)
+
+
+@pytest.mark.parametrize("fmt", ["stl", "obj", "ply"])
+def test_zero_area_faces_keep_a_closed_mesh_closed(tmp_path, fmt):
+    """A watertight ring with T-junction fillers is still closed: its own mass properties, to 1e-12.
+
+    Removing the zero-area fillers before the closedness test opened it, and the mass
+    properties were its hull's (1.48 x its volume).
+    """
+    ring = trimesh.creation.annulus(r_min=0.02, r_max=0.035, height=0.05)
+    ring.apply_translation([0.01, -0.02, 0.03])
+    seamed = t_junctions(ring, 5)
+    assert seamed.is_watertight and seamed.is_winding_consistent
+    assert (seamed.area_faces < 1e-15).sum() == 5
+    seamed.export(tmp_path / f"seamed.{fmt}")
+    with pytest.warns(HandposeWarning, match="not convex"):
+        plain = object_from_mesh(ring, density=1000.0)
+        obj = object_from_mesh(seamed, density=1000.0)
+        read = load_object(tmp_path / f"seamed.{fmt}", density=1000.0)  # vertices merged again
+    for o, rel in ((obj, 1e-12), (read, 1e-6)):  # files store 6 to 8 digits (binary STL float32)
+        assert o.watertight and o.mass_from == "mesh"
+        assert len(o.mesh.faces) == len(ring.faces) + 10  # the fillers are kept
+        assert o.volume == pytest.approx(plain.volume, rel=rel)
+        np.testing.assert_allclose(o.com, plain.com, atol=rel * plain.size)
+        np.testing.assert_allclose(o.inertia, plain.inertia, atol=rel * np.abs(plain.inertia).max())
+        assert o.mass == pytest.approx(1000.0 * o.volume, rel=1e-12)
+
+
+def test_a_box_with_t_junctions_is_a_closed_convex_box():
+    """Zero-area faces neither open a box nor make it non-convex; fingers touch facets with normals."""
+    box = trimesh.creation.box(extents=(0.06, 0.08, 0.10))
+    obj = object_from_mesh(t_junctions(box, 1), mass=0.5)  # no warning: closed and convex
+    assert obj.watertight and obj.convex and obj.mass_from == "mesh"
+    assert (obj.hull.area_faces > 1e-12).all()
+    a, b, c = 0.06, 0.08, 0.10
+    np.testing.assert_allclose(obj.com, 0.0, atol=1e-15)
+    np.testing.assert_allclose(
+        obj.inertia, np.diag([b * b + c * c, a * a + c * c, a * a + b * b]) * 0.5 / 12, rtol=1e-12, atol=1e-18
+    )
+
+
+def test_an_open_box_has_the_mass_properties_of_its_closed_hull():
+    """An open box off the origin, with T-junction points: the hull's COM, volume and inertia are analytic."""
+    a, b, c = 0.06, 0.08, 0.10
+    centre = np.array([0.3, -0.2, 0.1])
+    box = t_junctions(trimesh.creation.box(extents=(a, b, c)), 1)
+    box.update_faces(np.asarray(box.face_normals)[:, 2] < 0.5)  # no top
+    box.apply_translation(centre)
+    with pytest.warns(HandposeWarning, match="not watertight"):
+        obj = object_from_mesh(box, mass=0.5)
+    assert obj.mass_from == "hull"
+    assert obj.volume == pytest.approx(a * b * c, rel=1e-12)
+    np.testing.assert_allclose(obj.com, centre, atol=1e-13 * obj.size)
+    expected = np.diag([b * b + c * c, a * a + c * c, a * a + b * b]) * 0.5 / 12
+    np.testing.assert_allclose(obj.inertia, expected, rtol=1e-12, atol=1e-12 * expected.max())
 
 
 def test_inverted_and_boxy_convex_meshes_are_convex(tmp_path):

@@ -3,8 +3,12 @@
 The paper's objects are convex, so fingers touch the convex hull of whatever mesh handpose
 is given. The mass properties are the mesh's own when it is a closed volume (a watertight,
 consistently wound mesh, convex or not) and its hull's otherwise, with a uniform density;
-``mass_from`` says which. Everything scale-dependent is computed on coordinates normalized
-to the mesh's extent, so a millimetre file and a metre file give the same object.
+``mass_from`` says which. Both are decided on the mesh as given once coincident vertices
+are merged: zero-area faces (a T-junction's filler, collinear corners) are part of a closed
+surface and add nothing to its volume or inertia, so they stay; they are dropped only from
+the hull the contacts lie on, where a facet needs a normal. Everything scale-dependent is
+computed on coordinates normalized to the mesh's extent, so a millimetre file and a metre
+file give the same object.
 """
 
 from __future__ import annotations
@@ -43,8 +47,11 @@ class RigidObject:
         name: short name (the shipped name or the file's stem).
         source: where the mesh came from (a path).
         scale: factor applied to the mesh's coordinates to get metres.
-        mesh: the input mesh, scaled to metres, faces wound outward when it is closed.
-        hull: its convex hull [m], without degenerate facets: the surface contacts lie on.
+        mesh: the input mesh, scaled to metres, coincident vertices merged (zero-area faces
+            kept), faces wound outward when it is closed.
+        hull: its convex hull [m], without degenerate facets: the surface contacts lie on
+            (the mass properties of a hull come from the closed hull, degenerate facets
+            included).
         mass: [kg].
         density: [kg/m^3].
         mass_source: what decided the mass: ``"mass"``, ``"density"`` or ``"default density"``.
@@ -100,7 +107,8 @@ class RigidObject:
         """The input mesh as collision geometry (for the distance of contacts to its surface)."""
         from .collision import MeshGeometry
 
-        return MeshGeometry(self.mesh.vertices, self.mesh.faces)
+        faces = np.asarray(self.mesh.faces)[_facets_with_area(self.mesh)]  # no surface of their own
+        return MeshGeometry(self.mesh.vertices, faces)
 
 
 def _read_mesh(path: Path) -> trimesh.Trimesh:
@@ -137,6 +145,7 @@ def _read_mesh(path: Path) -> trimesh.Trimesh:
 class _Solid:
     mesh: Any  # scaled input mesh
     hull: Any  # its convex hull, degenerate facets removed
+    closed_hull: Any  # the convex hull as computed, closed: its mass properties are the hull's
     watertight: bool
     closed: bool  # a closed, consistently wound volume
     convex: bool
@@ -145,6 +154,10 @@ class _Solid:
 
 def _normalized_mesh(raw: trimesh.Trimesh, path: str) -> tuple[Any, np.ndarray, float]:
     """The raw mesh's used vertices centred and divided by its extent, merged and cleaned.
+
+    Cleaning drops what is not a triangle of the surface: faces that use one vertex twice
+    once coincident vertices are merged, and repeated faces. Zero-area faces with three
+    distinct corners stay (removing them would open a closed mesh).
 
     Returns (mesh in normalized coordinates, centre, extent) in the file's units.
     """
@@ -166,7 +179,8 @@ def _normalized_mesh(raw: trimesh.Trimesh, path: str) -> tuple[Any, np.ndarray, 
     centre = 0.5 * (lo + hi)
     mesh = trimesh.Trimesh((points - centre) / extent, np.searchsorted(used, faces), process=False)
     mesh.merge_vertices(digits_vertex=int(round(-np.log10(tol.merge))))
-    mesh.update_faces(mesh.nondegenerate_faces())
+    f = np.asarray(mesh.faces)
+    mesh.update_faces((f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0]))
     mesh.update_faces(mesh.unique_faces())
     mesh.remove_unreferenced_vertices()
     return mesh, centre, extent
@@ -184,7 +198,7 @@ def _solid(raw: trimesh.Trimesh, scale: float, path: str) -> _Solid:
             f"objects from {SIZE[0] * 1000:g} mm to {SIZE[1]:g} m across; check the scale "
             "(contacts and sizes are in metres)"
         )
-    if len(mesh.faces) == 0:
+    if not _facets_with_area(mesh).any():
         raise MeshError(f"mesh '{path}' is flat: all its triangles are degenerate", path)
     watertight = bool(mesh.is_watertight)
     closed = watertight and bool(mesh.is_winding_consistent)
@@ -192,23 +206,30 @@ def _solid(raw: trimesh.Trimesh, scale: float, path: str) -> _Solid:
         mesh.invert()  # wound inward throughout: the same solid
     closed = closed and mesh.volume > tol.flat
     try:
-        hull = trimesh.convex.convex_hull(np.asarray(mesh.vertices))
+        closed_hull = trimesh.convex.convex_hull(np.asarray(mesh.vertices))
     except Exception as err:  # scipy.spatial.QhullError for flat or degenerate input
         raise MeshError(
             f"mesh '{path}' is flat (all its points lie in a plane or on a line): it has no volume to hold",
             path,
         ) from err
-    keep = hull.area_faces > tol.degenerate_facet
+    if not (closed_hull.volume > tol.flat):
+        raise MeshError(f"mesh '{path}' is flat: its convex hull has no volume", path)
+    hull = closed_hull.copy()
+    keep = _facets_with_area(hull)
     if not keep.all():  # zero-area facets (coincident or collinear corners) have no normal
         hull.update_faces(keep)
         hull.remove_unreferenced_vertices()
-    if not (hull.volume > tol.flat):
-        raise MeshError(f"mesh '{path}' is flat: its convex hull has no volume", path)
-    ratio = float(hull.volume / mesh.volume) if closed else float("nan")
+    ratio = float(closed_hull.volume / mesh.volume) if closed else float("nan")
     convex = closed and ratio <= 1.0 + tol.convex_volume
-    for m in (mesh, hull):
+    for m in (mesh, hull, closed_hull):
         m.apply_transform(_affine(metres, centre * scale))
-    return _Solid(mesh, hull, watertight, closed, convex, ratio)
+    return _Solid(mesh, hull, closed_hull, watertight, closed, convex, ratio)
+
+
+def _facets_with_area(mesh: trimesh.Trimesh) -> np.ndarray:
+    """(f,) which faces have an area (above ``tol.degenerate_facet`` times the extent squared)."""
+    extent = float(np.ptp(np.asarray(mesh.vertices), axis=0).max())
+    return np.asarray(mesh.area_faces) > tol.degenerate_facet * extent**2
 
 
 def _affine(factor: float, offset: np.ndarray) -> np.ndarray:
@@ -360,7 +381,7 @@ def _build(
             HandposeWarning,
             stacklevel=3,
         )
-    body = solid.mesh if solid.closed else solid.hull
+    body = solid.mesh if solid.closed else solid.closed_hull
     volume = float(body.volume)
     if rule_mass is None:
         mass_v = check_mass_from_density(float(rule_density), volume, name)
