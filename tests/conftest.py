@@ -23,6 +23,43 @@ settings.register_profile("dev", deadline=None, print_blob=True)
 settings.load_profile(os.environ.get("HANDPOSE_HYPOTHESIS_PROFILE", "ci"))
 
 ROOT = Path(__file__).resolve().parent.parent
+VERSIONED = ("numpy", "scipy", "clarabel", "pin", "trimesh", "mujoco")  # numerical results depend on these
+
+
+def pytest_report_header(config) -> list[str]:
+    """The versions of the numerical dependencies and the BLAS this run used (first lines of the report)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    found = []
+    for name in VERSIONED:
+        try:
+            found.append(f"{name} {version(name)}")
+        except PackageNotFoundError:
+            found.append(f"{name} (not installed)")
+    return [f"handpose dependencies: {', '.join(found)}; python {sys.version.split()[0]}; {_blas_core()}"]
+
+
+def _blas_core() -> str:
+    """The kernel numpy's OpenBLAS picked for this CPU (results differ in the last bits between kernels)."""
+    import ctypes
+    import re
+
+    import numpy  # noqa: F401  (loads its OpenBLAS)
+
+    try:
+        maps = Path("/proc/self/maps").read_text()
+    except OSError:  # not Linux
+        return "blas core: unknown"
+    for lib in sorted(set(re.findall(r"(/\S*openblas\S*\.so\S*)", maps))):
+        for symbol in ("scipy_openblas_get_config64_", "openblas_get_config64_", "openblas_get_config"):
+            get = getattr(ctypes.CDLL(lib), symbol, None)
+            if get is not None:
+                get.restype = ctypes.c_char_p
+                core = os.environ.get("OPENBLAS_CORETYPE") or "auto"
+                return f"blas: {get().decode()} (OPENBLAS_CORETYPE={core})"
+    return "blas core: unknown"
+
+
 SHIPPED = ["bottle", "box", "cylinder", "egg", "sphere"]
 
 

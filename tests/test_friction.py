@@ -12,7 +12,13 @@ import pytest
 
 from handpose.contacts import project_contacts
 from handpose.exceptions import HandposeWarning, InputError
-from handpose.friction import ForceSolution, FrictionModel, fibonacci_sphere, friction_result, optimize_posture
+from handpose.friction import (
+    ForceSolution,
+    FrictionModel,
+    fibonacci_sphere,
+    friction_result,
+    optimize_posture,
+)
 from handpose.grasp import build_grasp
 from handpose.objects import load_object
 from handpose.posture import direction_from_angles
@@ -492,7 +498,10 @@ def _shifted_solver(monkeypatch, shift):
 
 @pytest.mark.parametrize("shift", [0.0, 1e-8, -1e-8, 1e-7])
 def test_a_grasp_without_a_strict_posture_has_one_verdict_on_any_machine(monkeypatch, shift):
-    """The margin is the slack of the solver's point, not its reported optimum: answers within its tolerance agree."""
+    """The margin is the slack of the solver's point, not its reported optimum.
+
+    So solver answers that differ within its tolerance (as on another machine) agree.
+    """
     _shifted_solver(monkeypatch, shift)
     for mu in (0.01, 2e-3):
         model = _seed4_model(mu)
