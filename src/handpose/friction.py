@@ -27,7 +27,10 @@ Minimizing V on the sphere is still not convex: several local minima, kinks wher
 contact's force vanishes (notes/friction.md). The search is global and deterministic:
 
 1. exact feasibility: a margin SOCP tells whether squeezing alone makes every direction
-   feasible, else finds the most feasible direction, or proves that none is;
+   feasible, else finds the most feasible direction, or proves that none is. The verdict
+   is one test, the least cone slack of the program's point evaluated from the rows
+   against ``tol.cone_margin``, so it does not move with the solver's last digits; when
+   it says feasible, that point's forces hold even if every later solve fails;
 2. a dense batch sweep (Fibonacci directions, plus a dense cap around the most feasible
    direction when the feasible region is small, plus the directions that would hold if
    the contacts with little friction had none, so that mu -> 0 meets the mu = 0 answer);
