@@ -299,3 +299,27 @@ def test_a_contact_over_a_concavity_warns_that_it_touches_air(tmp_path):
     with w.catch_warnings():  # contacts on the ring's own outer wall: no warning
         w.simplefilter("error")
         project_contacts(obj, [[0.0, 0.035, 0.0], [0.035, 0.0, 0.0], [-0.03, 0.018, 0.0]])
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_projecting_projected_contacts_changes_no_bit(name):
+    """Contacts already on the hull come back bit for bit: a grasp re-solved from its JSON is the same.
+
+    (A point off an edge gets the normal-cone direction, its projection onto the edge the
+    facets' mean normal: the fixed point is reached after the first projection.)
+    """
+    obj = load_object(name)
+    rng = np.random.default_rng(3)
+    points, _ = trimesh.sample.sample_surface(obj.hull, 60, seed=3)
+    points = points + rng.normal(scale=0.01 * obj.size, size=points.shape)  # near, on either side
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for triple in points.reshape(20, 3, 3):
+            first = project_contacts(obj, triple)
+            on = project_contacts(obj, np.asarray(first.positions))
+            again = project_contacts(obj, np.asarray(on.positions))
+            assert np.array_equal(on.positions, first.positions)
+            assert np.array_equal(again.positions, on.positions)
+            assert np.array_equal(again.normals, on.normals)
+            assert np.array_equal(again.frames, on.frames)
+            assert np.array_equal(again.distances, np.zeros(3))

@@ -200,3 +200,71 @@ def test_random_grasps_success_floor():
             ok += 1
             assert max(f.error for f in res.fingertips) < 1e-4 and res.min_clearance >= 0
     assert ok / len(grasps) >= 0.95, f"{ok}/{len(grasps)}"
+
+
+@pytest.fixture(scope="module")
+def egg_hand():
+    """The egg's default grasp with the Allegro hand (valid, within the torque limits)."""
+    sol = solve(Scene(object="egg", hand="allegro_right", mu=0.5))
+    assert sol.hand.holds and sol.hand.margin_reason() is None
+    return sol.hand
+
+
+@pytest.mark.parametrize("field", ["min_clearance", "finger_clearance", "error", "pad_angle"])
+def test_half_the_planning_margin_passes_solve_but_is_not_planned(egg_hand, field):
+    """A configuration half the planning margin from a limit is accepted by a solve, not by a plan."""
+    import dataclasses
+
+    from handpose.planner import _kept
+    from handpose.tolerances import tol
+
+    clear = tol.plan_clearance * egg_hand.tip_radius
+    if field in ("min_clearance", "finger_clearance"):
+        hand = dataclasses.replace(egg_hand, **{field: clear / 2})
+    else:
+        limit = tol.ik_position if field == "error" else egg_hand.model.spec.pad_cone
+        margin = tol.plan_reach if field == "error" else tol.plan_pad
+        tips = list(egg_hand.fingertips)
+        tips[1] = dataclasses.replace(tips[1], **{field: limit - margin / 2})
+        hand = dataclasses.replace(egg_hand, fingertips=tuple(tips))
+    assert hand.holds  # what solve and check accept
+    assert "planning" in hand.margin_reason()
+    assert not _kept(types_solution(hand))
+    at_margin = dataclasses.replace(hand, min_clearance=clear, finger_clearance=clear, fingertips=egg_hand.fingertips)
+    assert at_margin.margin_reason() is None and _kept(types_solution(at_margin))
+
+
+def types_solution(hand):
+    """A stand-in solution carrying only what the plan's keep rule reads."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(realized=hand.holds, hand=hand)
+
+
+def test_the_check_measures_finger_gaps_within_the_planning_margin():
+    """measure() reports the fingers' smallest gap when it is below the near distance, else None."""
+    from handpose.clearance import PlacedObject, measure
+    from handpose.objects import load_object
+
+    sol = solve(Scene(object="egg", hand="allegro_right", mu=0.5))
+    hand = load_hand("allegro_right")
+    data = hand.model.createData()
+    hand.forward(data, sol.hand.q)
+    world = PlacedObject(load_object("egg"), np.asarray(sol.hand.object_pose))
+    far = measure(hand, data, world, near=0.0)
+    assert far.finger_distance is None and not far.collisions
+    wide = measure(hand, data, world, near=1.0)  # every pair of fingers is measured
+    assert wide.finger_distance is not None and 0.0 < wide.finger_distance < 1.0
+    assert wide.distance == far.distance
+
+
+@pytest.mark.parametrize("wobble", [0.0, 1e-15, -1e-15])
+def test_tied_thumbs_are_not_decided_by_rounding(wobble):
+    """Two contacts that oppose the others alike tie for the thumb whatever the last bit says."""
+    from handpose.ik import thumb_first_orders
+
+    # a domino held on -x, on its bottom and on +x: contacts 1 and 3 both score 0.5
+    normals = np.array([[-1.0, 0.0, wobble], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    points = np.array([[-0.0127, 0.0, -0.01], [-0.01, 0.0, -0.0254], [0.0127, 0.0, 0.0]])
+    assert thumb_first_orders(normals, points)[0] == (2, 0, 1)

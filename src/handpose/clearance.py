@@ -182,14 +182,17 @@ class Clearance:
             (negative: penetration depth).
         closest_link: the link at that distance.
         collisions: pairs of links of different fingers that intersect.
+        finger_distance: smallest distance between links of different fingers that do not
+            intersect [m], measured up to ``near`` (None when every pair is farther).
     """
 
     distance: float
     closest_link: str
     collisions: list[str]
+    finger_distance: float | None = None
 
 
-def measure(hand: HandModel, data: Any, world: PlacedObject) -> Clearance:
+def measure(hand: HandModel, data: Any, world: PlacedObject, near: float = 0.0) -> Clearance:
     """Exact clearance after forward kinematics into ``data``.
 
     Clearance is python-fcl's exact distance between each non-fingertip visual mesh and the
@@ -197,7 +200,8 @@ def measure(hand: HandModel, data: Any, world: PlacedObject) -> Clearance:
     remaining link can be closer. A mesh that intersects the hull gets minus its penetration
     depth (its deepest vertex or face centre inside the hull, at least ``MIN_DEPTH``).
     Finger collisions are fcl collisions between visual meshes of different fingers whose
-    bounding spheres overlap.
+    bounding spheres overlap; pairs that do not intersect but whose convex hulls come closer
+    than ``near`` [m] get their exact mesh distance (``finger_distance``).
     """
     import fcl
 
@@ -220,15 +224,23 @@ def measure(hand: HandModel, data: Any, world: PlacedObject) -> Clearance:
         if d < distance:
             distance, closest = d, g.link
     collisions = []
+    between = math.inf
     for i, j in itertools.combinations(range(len(geometry)), 2):
         gi, gj = geometry[i], geometry[j]
         if gi.finger == gj.finger or "palm" in (gi.finger, gj.finger):
             continue
-        if np.linalg.norm(centres[i] - centres[j]) > gi.radius + gj.radius:
+        if np.linalg.norm(centres[i] - centres[j]) > gi.radius + gj.radius + near:
             continue
         if not fcl.collide(hulls[i], hulls[j], fcl.CollisionRequest(), fcl.CollisionResult()):
-            continue
+            if near <= 0:
+                continue
+            gap = fcl.distance(hulls[i], hulls[j], fcl.DistanceRequest(), fcl.DistanceResult())
+            if gap >= near:
+                continue  # the meshes lie inside their hulls: at least this far apart
         a, b = gi.mesh.placed(poses[i]), gj.mesh.placed(poses[j])
         if fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()):
             collisions.append(f"{gi.link} and {gj.link}")
-    return Clearance(float(distance), closest, collisions)
+        elif near > 0:
+            between = min(between, fcl.distance(a, b, fcl.DistanceRequest(), fcl.DistanceResult()))
+    finger = float(between) if between < near else None
+    return Clearance(float(distance), closest, collisions, finger)

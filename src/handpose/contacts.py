@@ -112,7 +112,8 @@ class ContactSet:
 
     Attributes:
         requested: (n, 3) points as given, mesh frame [m].
-        positions: (n, 3) nearest points on the hull surface [m].
+        positions: (n, 3) nearest points on the hull surface [m] (a requested point within
+            ``tol.on_surface * size`` of it is kept as given).
         normals: (n, 3) outward unit normals at ``positions``.
         distances: (n,) distance from each requested point to the surface [m].
         frames: (n, 3, 3) contact frames T_i (eq. 3), columns X_i, Y_i, Z_i = normal.
@@ -212,9 +213,12 @@ def project_contacts(obj: RigidObject, points: Any) -> ContactSet:
     projector = _Projector(obj)
     positions, normals, facets, distances = [], [], [], []
     limit = tol.contact_distance * obj.size
+    on = tol.on_surface * obj.size
     for i, p in enumerate(requested):
         q, facet, w = projector.nearest(p)
         d = float(np.linalg.norm(p - q))
+        if d <= on:  # on the surface already: kept bit for bit, so re-projecting changes nothing
+            q, d = p.copy(), 0.0
         if d > limit:
             raise ContactError(
                 f"contact {i + 1} {_fmt(p)} is {d * 1000:.3g} mm from the surface of "

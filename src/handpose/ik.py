@@ -106,6 +106,8 @@ class HandResult:
         torques: {joint: torque [N m]} each joint must apply to hold the planned forces
             and the fingers' own weight (:mod:`handpose.torques`), or None before they are known.
         torque_ok: whether every joint stays within its limit (None before).
+        finger_clearance: smallest distance between two fingers [m] where it is below the
+            planning margin (:meth:`margin_reason`), else None.
     """
 
     name: str
@@ -124,6 +126,7 @@ class HandResult:
     model: HandModel = field(repr=False, compare=False)
     torques: dict[str, float] | None = None
     torque_ok: bool | None = None
+    finger_clearance: float | None = None
 
     def __post_init__(self) -> None:
         require_finite(
@@ -132,6 +135,7 @@ class HandResult:
             object_pose=self.object_pose,
             joints=list(self.joints.values()),
             min_clearance=self.min_clearance,
+            finger_clearance=self.finger_clearance,
             q=self.q,
             torques=None if self.torques is None else list(self.torques.values()),
         )
@@ -173,6 +177,46 @@ class HandResult:
             )
         return dataclasses.replace(self, torques=dict(torques), torque_ok=ok, reason=reason)
 
+    def margin_reason(self) -> str | None:
+        """Why a valid configuration is too close to a limit for a plan to keep, or None.
+
+        A solve accepts a configuration whose links clear the object (>= 0), whose fingers do
+        not intersect, whose tips are within ``tol.ik_position`` of their targets and whose
+        contacts are within the pad cone. A plan keeps a grasp only when it holds with
+        margins (:mod:`handpose.tolerances`): links at least ``tol.plan_clearance`` tip
+        radii from the object and from the other fingers, tip errors ``tol.plan_reach``
+        below the limit, contacts ``tol.plan_pad`` inside the cone. Re-solving a planned
+        grasp from its contacts rounded or perturbed (1e-9) then gives the same verdict.
+        """
+        if not self.ok:
+            return self.reason
+        clear = tol.plan_clearance * self.tip_radius
+        if self.min_clearance is not None and self.min_clearance < clear:
+            return (
+                f"a link is {self.min_clearance * 1000:.3g} mm from the object, less than the planning "
+                f"margin {clear * 1000:.3g} mm"
+            )
+        if self.finger_clearance is not None and self.finger_clearance < clear:
+            return (
+                f"two fingers are {self.finger_clearance * 1000:.3g} mm apart, less than the planning "
+                f"margin {clear * 1000:.3g} mm"
+            )
+        reach = tol.ik_position - tol.plan_reach
+        worst = max((f.error for f in self.fingertips), default=0.0)
+        if worst > reach:
+            return (
+                f"a fingertip is {worst * 1000:.3g} mm from its contact, more than the planning limit "
+                f"{reach * 1000:.3g} mm"
+            )
+        cone = self.model.spec.pad_cone - tol.plan_pad
+        pad = max((f.pad_angle for f in self.fingertips), default=0.0)
+        if pad > cone:
+            return (
+                f"a contact is {math.degrees(pad):.3g} deg off its pad's axis, more than the planning limit "
+                f"{math.degrees(cone):.3g} deg"
+            )
+        return None
+
     @property
     def contact_fingers(self) -> dict[int, Fingertip]:
         """{contact index: the fingertip on it}."""
@@ -199,6 +243,7 @@ class HandResult:
                 for f in self.fingertips
             ],
             "min_clearance": self.min_clearance,
+            "finger_clearance": self.finger_clearance,
             "pregrasp": self.pregrasp,
             "iterations": self.iterations,
             "torques": None if self.torques is None else dict(self.torques),
@@ -400,7 +445,8 @@ class GraspIK:
         local = np.einsum("kji,kj->ki", R, inward)  # contact direction in each tip frame
         pad_angles = np.arccos(np.clip(local @ spec.pad_axis, -1, 1))
         pad_ok = (pad_angles <= spec.pad_cone) & (local @ spec.dome_axis >= -tol.pad)
-        return Check(errors, pad_angles, pad_ok, measure(hand, self.data, world))
+        near = tol.plan_clearance * self.r  # finger gaps matter up to the planning margin
+        return Check(errors, pad_angles, pad_ok, measure(hand, self.data, world, near))
 
 
 def chain_span(hand: HandModel) -> float:
@@ -428,15 +474,23 @@ def thumb_first_orders(normals: np.ndarray, points: np.ndarray) -> list[tuple[in
     """Return the six finger assignments (thumb, index, middle), best first.
 
     The thumb takes the contact whose normal opposes the others' most; index and middle are
-    tried both ways before the rest.
+    tried both ways before the rest. Scores within ``tol.opposition_tie`` tie (a box held
+    across two faces and on a third: the two opposing faces score alike), and ties go to the
+    higher contact index, so that rounding never decides which finger is the thumb.
     """
     n = len(points)
     score = []
     for k in range(n):
         others = [i for i in range(n) if i != k]
-        opposition = -float(normals[k] @ normals[others].mean(axis=0))
-        score.append((opposition, k))
-    thumbs = [k for _, k in sorted(score, reverse=True)]
+        score.append(-float(normals[k] @ normals[others].mean(axis=0)))
+    thumbs: list[int] = []
+    group: list[int] = []  # contacts tied with the group's best
+    for k in sorted(range(n), key=lambda i: -score[i]):
+        if group and score[group[0]] - score[k] > tol.opposition_tie:
+            thumbs += sorted(group, reverse=True)
+            group = []
+        group.append(k)
+    thumbs += sorted(group, reverse=True)
     orders = []
     for k in thumbs:
         others = [i for i in range(n) if i != k]
@@ -483,7 +537,8 @@ def solve_hand(
     preferred_skipped: str | None = None  # why the thumb-opposing assignment was not
     attempts = 0
     budget = TOTAL_ITERATIONS
-    orders = thumb_first_orders(n_world, p_world)
+    # mesh-frame normals: the same for any posture (world-frame ones carry its rounding)
+    orders = thumb_first_orders(np.asarray(contacts.normals), np.asarray(contacts.positions))
     for block in (orders[:2], orders[2:]):
         for order in block:
             why = ik.impossible(centres[list(order)])
@@ -531,6 +586,7 @@ def solve_hand(
             for k in range(3)
         ),
         min_clearance=best.check.clearance.distance,
+        finger_clearance=best.check.clearance.finger_distance,
         pregrasp=best.pregrasp,
         iterations=best.iterations,
         attempts=attempts,

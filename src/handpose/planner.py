@@ -458,7 +458,7 @@ def plan(
                 value = float(found.cost) if found.feasible else math.inf
             else:  # with a hand what counts is what it holds: the whole pipeline, IK included
                 sol = realize(k)
-                value = float(sol.posture.cost) if sol.realized else math.inf
+                value = float(sol.posture.cost) if _kept(sol) else math.inf
             if math.isfinite(value):
                 exact.append((value, k))
                 state["best"] = min(state["best"], value)
@@ -468,7 +468,7 @@ def plan(
         """The best exact candidates the hand can hold (all of them without a hand)."""
         out = []
         for _, k in sorted(exact)[: 2 * LOCAL_SEEDS]:
-            if hand is None or realize(k).realized:
+            if hand is None or _kept(realize(k)):
                 out.append(np.asarray(pool[k][2].contacts.positions))
             if len(out) == LOCAL_SEEDS:
                 break
@@ -502,15 +502,15 @@ def plan(
             break
         sol = realize(k)
         reporter("hand" if hand is not None else "solve", n_done + 1, len(exact))
-        if sol.realized:
+        if _kept(sol):
             grasps.append(sol)
     timings["realize"] = time.perf_counter() - t
     if hand is None:
         stages["reachable"] = stages["torque_ok"] = len(grasps)
-    else:  # every candidate the pipeline solved with the hand
+    else:  # every candidate the pipeline solved with the hand (valid with the planning margins)
         hands = [sol.hand for sol in solved.values() if sol.hand is not None]
-        stages["reachable"] = sum(h.ok for h in hands)
-        stages["torque_ok"] = sum(h.holds for h in hands)
+        stages["reachable"] = sum(h.margin_reason() is None for h in hands)
+        stages["torque_ok"] = sum(h.holds and h.margin_reason() is None for h in hands)
     if check and grasps:
         t = time.perf_counter()
         checked = []
@@ -537,6 +537,16 @@ def plan(
         np.array([c[0] for c in pool]),
     )
     return Plan(scene, obj, settings, stages, tuple(grasps), reason, timings, screened)
+
+
+def _kept(sol: Any) -> bool:
+    """Whether a plan keeps a solution: realized, its hand valid with the planning margins.
+
+    ``handpose solve`` of the same contacts accepts the configuration without the margins
+    (:meth:`handpose.ik.HandResult.margin_reason`), so a planned grasp re-solved from its
+    JSON, even from contacts rounded to 9 digits, gets the same verdict.
+    """
+    return bool(sol.realized) and (sol.hand is None or sol.hand.margin_reason() is None)
 
 
 def _key(sol: Any) -> tuple[float, ...]:

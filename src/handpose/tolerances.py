@@ -28,6 +28,9 @@ class Tolerances:
             contact-frame azimuth is then undefined and set to 0).
         on_edge: barycentric weight below which a projected point counts as lying on a
             facet's edge or vertex.
+        on_surface: distance from the hull, as a fraction of the object size, below which a
+            requested point lies on it and is kept as given (re-projecting a projected
+            contact returns it unchanged, so a grasp re-solved from its JSON is the same).
         off_surface: distance from the hull, as a fraction of the object size, above which
             a requested point counts as outside it (its normal is then the direction from
             the surface to the point).
@@ -59,6 +62,15 @@ class Tolerances:
             lower IK levels count as stalled.
         joint_limit: [rad] distance from a joint limit below which the joint is at it.
         pad: slack on the dome test of a fingertip contact (a cosine).
+        opposition_tie: difference of two contacts' opposition scores (cosines) below which
+            they tie for the thumb (the higher contact index is then tried first).
+        plan_clearance: margin, as a fraction of the fingertip radius, that a planned grasp
+            keeps beyond what a solve accepts: every non-fingertip link this far from the
+            object, every two fingers this far apart (a solve accepts >= 0 and no
+            intersection), so that a planned grasp re-solved from rounded contacts holds.
+        plan_reach: [m] margin below ``ik_position`` that a planned grasp's fingertip errors
+            keep (a solve accepts errors below ``ik_position``).
+        plan_pad: [rad] margin inside the pad cone that a planned grasp's contacts keep.
     """
 
     contact_distance: float = 0.10
@@ -67,6 +79,7 @@ class Tolerances:
     centroid_on_com: float = 1e-9
     vertical: float = 1e-12
     on_edge: float = 1e-9
+    on_surface: float = 1e-12
     off_surface: float = 1e-6
     merge: float = 1e-9
     degenerate_facet: float = 1e-14
@@ -87,6 +100,10 @@ class Tolerances:
     ik_stall: float = 1e-4
     joint_limit: float = 1e-12
     pad: float = 1e-9
+    opposition_tie: float = 1e-9
+    plan_clearance: float = 0.01
+    plan_reach: float = 5e-5
+    plan_pad: float = 0.01
 
 
 tol = Tolerances()
