@@ -208,3 +208,78 @@ def test_plan_summary_is_a_ranked_table(egg_plan):
     assert len(rows) == len(egg_plan.grasps)
     assert "thumb" in rows[0] and "ok" in rows[0]
     assert math.isclose(float(rows[0].split()[1]), egg_plan.grasps[0].posture.cost, rel_tol=1e-3)
+
+
+def _has_sim() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("mujoco") is not None
+
+
+@pytest.fixture(scope="module")
+def domino_plan_json(tmp_path_factory):
+    """The JSON of `plan --hand allegro_right [--check]` of a domino (25.4 x 6.35 x 50.8 mm box)."""
+    folder = tmp_path_factory.mktemp("domino")
+    trimesh.creation.box(extents=(0.0254, 0.00635, 0.0508)).export(folder / "domino.stl")
+    out = folder / "plan.json"
+    args = ["plan", "--object", str(folder / "domino.stl"), "--hand", "allegro_right", "--top", "3"]
+    args += ["--candidates", "240", "--json", str(out), "--quiet"] + (["--check"] if _has_sim() else [])
+    r = run_cli(*args, timeout=600)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    assert len(doc["grasps"]) >= 2
+    return doc
+
+
+def _resolve(doc: dict, points, check: bool):
+    """Solve (and check) a plan's object with its settings at the given contacts."""
+    from handpose.pipeline import check as run_check
+
+    st = doc["settings"]
+    scene = Scene(
+        object=doc["object"]["source"],
+        hand=st["hand"],
+        mu=st["mu"],
+        margin=st["margin"],
+        min_normal=st["min_normal"],
+        contacts=np.asarray(points, dtype=float),
+    )
+    sol = solve(scene)
+    return run_check(sol) if check and sol.realized else sol
+
+
+@pytest.mark.parametrize("key", ["requested", "position"])
+def test_every_planned_grasp_resolves_and_rechecks_from_its_json(domino_plan_json, key):
+    """Each planned grasp, solved (and simulated) again from the contacts its JSON holds, is the same."""
+    doc = domino_plan_json
+    for g in doc["grasps"]:
+        points = [c[key] for c in g["contacts"]]
+        again = _resolve(doc, points, check=g["check"] is not None).to_dict()
+        assert again["realized"] is g["realized"] is True
+        assert again["hand"]["ok"] and again["hand"]["torque_ok"]
+        assert [c["position"] for c in again["contacts"]] == [c["position"] for c in g["contacts"]]
+        np.testing.assert_allclose(again["posture"]["rotation"], g["posture"]["rotation"], rtol=1e-9, atol=1e-12)
+        assert again["posture"]["cost"] == pytest.approx(g["posture"]["cost"], rel=1e-9)
+        for f, f0 in zip(again["forces"], g["forces"]):
+            np.testing.assert_allclose(f["object_frame"], f0["object_frame"], rtol=1e-9, atol=1e-12)
+        joints, joints0 = again["hand"]["joints"], g["hand"]["joints"]
+        np.testing.assert_allclose([joints[j] for j in joints0], list(joints0.values()), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(again["hand"]["base_pose"], g["hand"]["base_pose"], rtol=1e-9, atol=1e-12)
+        if g["check"] is not None:
+            assert again["check"]["ok"] is g["check"]["ok"] is True
+            held = [(c["name"], c["held"]) for c in again["check"]["cases"]]
+            assert held == [(c["name"], c["held"]) for c in g["check"]["cases"]]
+
+
+def test_planned_grasps_keep_their_verdict_under_a_1e9_change(domino_plan_json):
+    """Contacts moved by 1e-9 (relative) or rounded to 9 or 12 digits: the same verdict, hand included."""
+    doc = domino_plan_json
+    rng = np.random.default_rng(7)
+    for g in doc["grasps"]:
+        p = np.array([c["position"] for c in g["contacts"]])
+        variants = [p * (1 + 1e-9 * rng.uniform(-1, 1, p.shape)) for _ in range(2)]
+        variants += [np.vectorize(lambda x, d=d: float(f"{x:.{d}g}"))(p) for d in (9, 12)]
+        for q in variants:
+            sol = _resolve(doc, q, check=False)
+            assert sol.realized and sol.hand.holds, sol.reason
+            assert sol.hand.min_clearance >= 0 and not sol.hand.reason
