@@ -229,12 +229,14 @@ def test_half_the_planning_margin_passes_solve_but_is_not_planned(egg_hand, fiel
         hand = dataclasses.replace(egg_hand, fingertips=tuple(tips))
     assert hand.holds  # what solve and check accept
     assert "planning" in hand.margin_reason()
-    assert not _kept(types_solution(hand))
-    at_margin = dataclasses.replace(hand, min_clearance=clear, finger_clearance=clear, fingertips=egg_hand.fingertips)
-    assert at_margin.margin_reason() is None and _kept(types_solution(at_margin))
+    assert not _kept(stand_in_solution(hand))
+    at_margin = dataclasses.replace(
+        hand, min_clearance=clear, finger_clearance=clear, fingertips=egg_hand.fingertips
+    )
+    assert at_margin.margin_reason() is None and _kept(stand_in_solution(at_margin))
 
 
-def types_solution(hand):
+def stand_in_solution(hand):
     """A stand-in solution carrying only what the plan's keep rule reads."""
     from types import SimpleNamespace
 

@@ -258,13 +258,14 @@ def test_every_planned_grasp_resolves_and_rechecks_from_its_json(domino_plan_jso
         assert again["realized"] is g["realized"] is True
         assert again["hand"]["ok"] and again["hand"]["torque_ok"]
         assert [c["position"] for c in again["contacts"]] == [c["position"] for c in g["contacts"]]
-        np.testing.assert_allclose(again["posture"]["rotation"], g["posture"]["rotation"], rtol=1e-9, atol=1e-12)
+        close = {"rtol": 1e-9, "atol": 1e-12}
+        np.testing.assert_allclose(again["posture"]["rotation"], g["posture"]["rotation"], **close)
         assert again["posture"]["cost"] == pytest.approx(g["posture"]["cost"], rel=1e-9)
         for f, f0 in zip(again["forces"], g["forces"]):
-            np.testing.assert_allclose(f["object_frame"], f0["object_frame"], rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(f["object_frame"], f0["object_frame"], **close)
         joints, joints0 = again["hand"]["joints"], g["hand"]["joints"]
-        np.testing.assert_allclose([joints[j] for j in joints0], list(joints0.values()), rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(again["hand"]["base_pose"], g["hand"]["base_pose"], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose([joints[j] for j in joints0], list(joints0.values()), **close)
+        np.testing.assert_allclose(again["hand"]["base_pose"], g["hand"]["base_pose"], **close)
         if g["check"] is not None:
             assert again["check"]["ok"] is g["check"]["ok"] is True
             held = [(c["name"], c["held"]) for c in again["check"]["cases"]]

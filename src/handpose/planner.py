@@ -21,7 +21,9 @@
    they pay).
 5. **Realize**: each exactly ranked candidate is solved by the same pipeline as
    ``handpose solve`` of its contacts (posture, hand IK, joint torques, torque-limited
-   posture), best first, until ``top`` of them hold; with ``check``, each is simulated and
+   posture), best first, until ``top`` of them hold with the planning margins (links,
+   fingers, fingertip errors and pads kept a stated distance from each limit, see
+   :meth:`handpose.ik.HandResult.margin_reason`); with ``check``, each is simulated and
    those that do not hold are dropped.
 
 Deterministic: the same input and seed give the same plan, byte for byte.
