@@ -128,7 +128,9 @@ def test_forces_balance_gravity_and_respect_the_cones(name):
     assert (fr.normal_forces >= -1e-9 * Mg).all()
     assert (fr.friction_usage <= 1 + 1e-7).all()
     model = FrictionModel(grasp, 0.5, G)
-    assert model.violation(res.forces) < 1e-9
+    # Clarabel's own accuracy (RETRY_TOL, relative to the weight): 1e-9 is below what the
+    # solver promises and failed on some BLAS kernels (4e-9 on the box)
+    assert model.violation(res.forces) < 1e-8
     assert res.cost == pytest.approx(float((np.asarray(res.forces) ** 2).sum()), rel=1e-12)
     assert res.cost >= fr.frictionless_cost * (1 - 1e-12)
 
