@@ -142,13 +142,13 @@ def test_json_file_is_written_atomically(tmp_path):
 
 
 def test_messy_meshes_warn_and_succeed(tmp_meshes):
-    """A noisy scan, an open mesh and a non-convex ring: a warning, exit 0, a valid result."""
+    """A noisy scan and a non-convex ring on the hull model, an open mesh: a warning, exit 0, a valid result."""
     cases = {
-        "noisy": ("-0.04,0,0.01;0.035,0.02,0.012;0.035,-0.02,0.012", "not convex"),
-        "open": (BOX_CONTACTS, "not watertight"),
-        "ring": ("-0.035,0,0.01;0.03,0.018,0.015;0.03,-0.018,0.015", "not convex"),
+        "noisy": ("-0.04,0,0.01;0.035,0.02,0.012;0.035,-0.02,0.012", "not convex", "hull"),
+        "open": (BOX_CONTACTS, "not watertight", "mesh"),
+        "ring": ("-0.035,0,0.01;0.03,0.018,0.015;0.03,-0.018,0.015", "not convex", "hull"),
     }
-    for key, (contacts, warning) in cases.items():
+    for key, (contacts, warning, surface) in cases.items():
         r = run_cli(
             "solve",
             "--object",
@@ -156,6 +156,8 @@ def test_messy_meshes_warn_and_succeed(tmp_meshes):
             "--mass",
             "0.2",
             f"--contacts={contacts}",
+            "--surface",
+            surface,
             "--json",
             "-",
         )
@@ -164,6 +166,19 @@ def test_messy_meshes_warn_and_succeed(tmp_meshes):
         assert len(lines) == 1 and lines[0].startswith("warning: ") and warning in lines[0]
         doc = json.loads(r.stdout)
         assert doc["posture"]["cost"] == pytest.approx((0.2 * 9.81) ** 2 / 3, rel=1e-9)
+        assert {c["surface"] for c in doc["contacts"]} == {surface}
+
+
+def test_the_real_surface_is_the_default_and_the_json_says_so(tmp_meshes):
+    """A ring solved without --surface: contacts on the mesh (distance 0), no warning; a bad name exits 2."""
+    contacts = "-0.035,0,0.01;0.03,0.018,0.015;0.03,-0.018,0.015"
+    r = run_cli("solve", "--object", str(tmp_meshes["ring"]), "--mass", "0.2", f"--contacts={contacts}", "--json", "-")
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["object"]["surface"] == "mesh"
+    assert [(c["surface"], c["surface_distance"]) for c in doc["contacts"]] == [("mesh", 0.0)] * 3
+    bad = run_cli("solve", "--object", "box", "--surface", "convex")
+    assert bad.returncode == 2 and "error:" in bad.stderr and "Traceback" not in bad.stderr
 
 
 def test_millimetre_file_with_scale(tmp_meshes):

@@ -291,7 +291,7 @@ def test_a_contact_over_a_concavity_warns_that_it_touches_air(tmp_path):
     ring.export(path)
     with w.catch_warnings():
         w.simplefilter("ignore")
-        obj = load_object(path, mass=0.1)
+        obj = load_object(path, mass=0.1, surface="hull")
     with pytest.warns(
         HandposeWarning, match=r"contact 1 lies on the convex hull of 'ring' up to \d+(\.\d+)? mm"
     ):
@@ -323,3 +323,101 @@ def test_projecting_projected_contacts_changes_no_bit(name):
             assert np.array_equal(again.normals, on.normals)
             assert np.array_equal(again.frames, on.frames)
             assert np.array_equal(again.distances, np.zeros(3))
+
+
+# ---- the real surface (surface="mesh") ----
+def two_cubes(gap: float = 0.02, side: float = 0.04) -> trimesh.Trimesh:
+    """Two disjoint cubes in one mesh, ``gap`` apart along x (a closed, non-convex body)."""
+    a = trimesh.creation.box(extents=(side, side, side))
+    b = a.copy()
+    a.apply_translation([-(side + gap) / 2, 0, 0])
+    b.apply_translation([(side + gap) / 2, 0, 0])
+    return trimesh.util.concatenate([a, b])
+
+
+def ring_object(surface: str):
+    ring = trimesh.creation.annulus(r_min=0.02, r_max=0.035, height=0.05)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return object_from_mesh(ring, mass=0.1, name="ring", surface=surface)
+
+
+def test_a_contact_over_a_concavity_lands_on_the_real_surface():
+    """On the mesh model a point over the ring's hole goes to the ring itself, with its face normal."""
+    obj = ring_object("mesh")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nothing touches air
+        c = project_contacts(obj, [[0.0, 0.016, 0.025], [0.035, 0.0, 0.0], [-0.03, 0.018, 0.0]])
+    mesh = trimesh.Trimesh(obj.mesh.vertices, obj.mesh.faces, process=False)
+    _, dist, tri = trimesh.proximity.closest_point(mesh, np.asarray(c.positions))
+    np.testing.assert_allclose(dist, 0.0, atol=1e-12)
+    # the first contact: on the ring's inner rim (2 cm from the axis), 4 mm from the point
+    assert c.positions[0][2] == pytest.approx(0.025, abs=1e-12)
+    assert np.hypot(*c.positions[0][:2]) == pytest.approx(0.02, rel=0.01)
+    assert c.distances[0] == pytest.approx(0.004, rel=0.05)
+    np.testing.assert_allclose(c.normals[1], [1.0, 0.0, 0.0], atol=0.05)  # the outer wall's face
+    assert c.surface == "mesh" and np.all(c.surface_distances == 0.0)
+
+
+def test_the_hull_model_reports_each_contacts_distance_from_the_real_surface():
+    """surface="hull" keeps the hull's contact over the hole and says it is ~2 cm from the ring."""
+    obj = ring_object("hull")
+    with pytest.warns(Warning, match="touch air"):
+        c = project_contacts(obj, [[0.0, 0.0, 0.025], [0.035, 0.0, 0.0], [-0.03, 0.018, 0.0]])
+    np.testing.assert_allclose(c.positions[0], [0.0, 0.0, 0.025], atol=1e-12)
+    assert c.surface == "hull"
+    assert c.surface_distances[0] == pytest.approx(0.02, rel=0.01)
+    assert c.surface_distances[1] < 1e-9
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_convex_objects_give_the_same_contacts_on_both_surface_models(name):
+    """A closed convex mesh is its own hull: mesh and hull models agree bit for bit."""
+    mesh, hull = load_object(name), load_object(name, surface="hull")
+    rng = np.random.default_rng(3)
+    pts = trimesh.sample.sample_surface(mesh.mesh, 5, seed=3)[0] + rng.normal(size=(5, 3)) * 0.02 * mesh.size
+    a, b = project_contacts(mesh, pts), project_contacts(hull, pts)
+    assert np.array_equal(a.positions, b.positions) and np.array_equal(a.normals, b.normals)
+
+
+def test_a_point_between_two_cubes_goes_onto_a_cube():
+    """The gap between two cubes is no surface: a point there moves onto the nearer cube's face."""
+    obj = object_from_mesh(two_cubes(), mass=0.2, name="cubes")
+    c = project_contacts(obj, [[-0.008, 0.0, 0.0], [-0.03, 0.021, 0.0], [-0.03, -0.021, 0.005]])
+    np.testing.assert_allclose(c.positions[0], [-0.01, 0.0, 0.0], atol=1e-12)  # the left cube's face
+    np.testing.assert_allclose(c.normals[0], [1.0, 0.0, 0.0], atol=1e-12)
+    with pytest.raises(ContactError, match="contact 1 .* is 20 mm from the surface"):  # the hull's top
+        project_contacts(obj.with_surface("hull"), [[-0.008, 0.0, 0.0], [-0.03, 0.021, 0.0], [-0.03, -0.021, 0.005]])
+
+
+def test_a_vertex_normal_of_the_real_mesh_is_angle_weighted():
+    """At a corner of a dented (non-convex) box whose faces meet it in 1 and 2 triangles, the
+    normal is the diagonal (the plain mean of the 5 triangles' normals is tilted to (1, 2, 2)/3)."""
+    box = trimesh.creation.box(extents=(0.04, 0.04, 0.04)).subdivide().subdivide()
+    v = np.array(box.vertices)
+    v[np.argmin(np.linalg.norm(v - [-0.02, 0, 0], axis=1)), 0] += 0.005  # a dent: not convex
+    obj = object_from_mesh(trimesh.Trimesh(v, box.faces, process=False), mass=0.1, name="dented")
+    assert not obj.on_hull
+    c = project_contacts(obj, [[0.02, 0.02, 0.02], [-0.02, 0.01, 0.01], [0.0, -0.02, 0.01]])
+    np.testing.assert_allclose(c.positions[0], [0.02, 0.02, 0.02], atol=1e-15)
+    np.testing.assert_allclose(c.normals[0], np.ones(3) / math.sqrt(3), atol=1e-12)
+
+
+def test_an_open_mesh_has_a_surface_to_touch_with_outward_normals():
+    """A box without its top: contacts on its walls, normals outward however it is wound."""
+    box = trimesh.creation.box(extents=(0.06, 0.08, 0.10))
+    box.update_faces(box.face_normals[:, 2] < 0.5)
+    for mesh in (box, box.copy()):
+        if mesh is not box:
+            mesh.invert()
+        with pytest.warns(Warning, match="not a closed volume"):
+            obj = object_from_mesh(mesh, mass=0.2)
+        c = project_contacts(obj, [[0.035, 0.0, 0.0], [-0.035, 0.01, 0.0], [0.0, 0.0, -0.06]])
+        np.testing.assert_allclose(c.normals, [[1, 0, 0], [-1, 0, 0], [0, 0, -1]], atol=1e-12)
+        assert obj.mass_from == "hull"
+
+
+def test_an_unknown_surface_model_is_refused():
+    """surface must be mesh or hull; the error names both."""
+    with pytest.raises(InputError, match="unknown surface 'convex'; known: mesh, hull"):
+        load_object("box", surface="convex")

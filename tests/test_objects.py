@@ -118,9 +118,9 @@ def test_scale_does_not_change_the_shape_until_the_size_limit(tmp_meshes):
 
 
 def test_noisy_scan_is_accepted_with_a_warning(tmp_meshes):
-    """A scanned-looking noisy sphere is not convex: its hull is used, with a warning."""
+    """A scanned-looking noisy sphere is not convex: on its hull model, with a warning."""
     with pytest.warns(HandposeWarning, match="not convex"):
-        obj = load_object(tmp_meshes["noisy"], mass=0.2)
+        obj = load_object(tmp_meshes["noisy"], mass=0.2, surface="hull")
     assert not obj.convex and obj.watertight and obj.mass_from == "mesh"
     assert len(obj.mesh.faces) > 10000
     assert obj.hull.is_convex and obj.hull.volume >= obj.mesh.volume
@@ -142,7 +142,7 @@ def test_non_convex_ring_has_its_own_mass_properties(tmp_meshes):
     warning states the ratio.
     """
     with pytest.warns(HandposeWarning, match=r"not convex \(its convex hull is 1.4\d x its volume"):
-        obj = load_object(tmp_meshes["ring"], density=1000.0)
+        obj = load_object(tmp_meshes["ring"], density=1000.0, surface="hull")
     r1, r2, h = 0.02, 0.035, 0.05
     np.testing.assert_allclose(obj.com, 0.0, atol=1e-12)
     assert obj.mass_from == "mesh"
@@ -184,9 +184,9 @@ def test_zero_area_faces_keep_a_closed_mesh_closed(tmp_path, fmt):
     assert (seamed.area_faces < 1e-15).sum() == 5
     seamed.export(tmp_path / f"seamed.{fmt}")
     with pytest.warns(HandposeWarning, match="not convex"):
-        plain = object_from_mesh(ring, density=1000.0)
-        obj = object_from_mesh(seamed, density=1000.0)
-        read = load_object(tmp_path / f"seamed.{fmt}", density=1000.0)  # vertices merged again
+        plain = object_from_mesh(ring, density=1000.0, surface="hull")
+        obj = object_from_mesh(seamed, density=1000.0, surface="hull")
+        read = load_object(tmp_path / f"seamed.{fmt}", density=1000.0, surface="hull")  # merged again
     for o, rel in ((obj, 1e-12), (read, 1e-6)):  # files store 6 to 8 digits (binary STL float32)
         assert o.watertight and o.mass_from == "mesh"
         assert len(o.mesh.faces) == len(ring.faces) + 10  # the fillers are kept

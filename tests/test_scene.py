@@ -60,6 +60,7 @@ def test_override_mass_clears_density_and_vice_versa():
         ('object = "box"\nmass = true\n', "must be a number"),
         ('object = "box"\nhand = 1\n', "must be a string"),
         ('object = "box"\nwhatever = 1\n', "unknown key 'whatever'"),
+        ('object = "box"\nsurface = "convex"\n', "scene key 'surface': unknown surface 'convex'; known: mesh, hull"),
         ('object = "box"\ncontacts = [[1, 2], [3, 4]]\n', "points"),
     ],
 )
@@ -91,3 +92,12 @@ def test_a_scene_that_is_not_text_or_is_a_mesh_says_so(tmp_path):
         load_scene(binary)
     with pytest.raises(InputError, match="is a mesh, not a scene file: pass it as --object"):
         load_scene(ROOT / "objects" / "box.stl")
+
+
+def test_the_surface_model_is_a_scene_key(tmp_path):
+    """surface = "hull" in a scene selects the hull model; the default is the real mesh."""
+    p = tmp_path / "s.toml"
+    p.write_text('object = "box"\nsurface = "hull"\n')
+    assert load_scene(p).surface == "hull"
+    p.write_text('object = "box"\n')
+    assert load_scene(p).surface == "mesh"

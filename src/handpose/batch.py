@@ -82,6 +82,7 @@ class Settings:
     check: bool = False
     gravity: float = 9.81
     timeout: float = DEFAULT_TIMEOUT
+    surface: str = "mesh"  # the fingers on the real surface, or "hull"
 
 
 def _identity(obj: str, scale: Any, mass: Any, density: Any) -> str:
@@ -191,6 +192,7 @@ def run_job(job: Job, settings: Settings) -> list[dict[str, Any]]:
         min_normal=settings.min_normal,
         gravity=settings.gravity,
         title=job.object,
+        surface=settings.surface,
     )
     try:
         with warnings.catch_warnings():

@@ -106,6 +106,16 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
         help="hand to realize the grasp, e.g. allegro_right (default none; see 'handpose hands')",
     )
     p.add_argument("--title", help="a name for the scene")
+    _add_surface(p)
+
+
+def _add_surface(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--surface",
+        choices=("mesh", "hull"),
+        help="what the fingers touch: the object's real surface (default) or its convex hull "
+        "(the paper's model, exact for convex objects)",
+    )
 
 
 def _add_outputs(p: argparse.ArgumentParser) -> None:
@@ -202,6 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     batch.add_argument("--seed", type=int, default=0, metavar="N", help="the run's seed (default 0)")
     batch.add_argument("--check", action="store_true", help="simulate each object's grasps in MuJoCo")
+    _add_surface(batch)
     batch.add_argument(
         "--workers",
         type=int,
@@ -255,6 +266,7 @@ def _scene_from_args(args: argparse.Namespace) -> Any:
         torque_limits=args.torque_limits,
         hand=args.hand,
         title=args.title,
+        surface=args.surface,
     )
 
 
@@ -390,6 +402,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         check=args.check,
         gravity=DEFAULT_GRAVITY if args.gravity is None else check_gravity(args.gravity),
         timeout=DEFAULT_TIMEOUT if args.timeout is None else positive("--timeout", args.timeout, "s"),
+        surface=args.surface or "mesh",
     )
     jobs = read_input(args.input, scale=args.scale, mass=args.mass, density=args.density, seed=seed)
     show = not args.quiet

@@ -1,8 +1,13 @@
 """Contacts on the object's surface: projection, outward normals and contact frames.
 
-A requested point is moved to the nearest point of the convex hull's surface (found with
-python-fcl, then made exact on the nearest facets), where the outward normal defines the
-paper's contact frame T_i (eq. 3).
+A requested point is moved to the nearest point of the surface the fingers touch (the
+object's real surface, or its convex hull with ``surface="hull"``; see
+:attr:`handpose.objects.RigidObject.on_hull`), found with python-fcl's BVH and made exact
+on the nearest triangles. The outward normal there defines the paper's contact frame T_i
+(eq. 3): inside a triangle its normal; off the surface beyond an edge or a vertex, the
+direction from the surface to the point; on an edge, the mean of the normals of the
+triangles that share it; on a vertex of the real mesh, the mean of its triangles' normals
+weighted by their angles at the vertex (the hull keeps the plain mean, as before).
 """
 
 from __future__ import annotations
@@ -117,7 +122,10 @@ class ContactSet:
         normals: (n, 3) outward unit normals at ``positions``.
         distances: (n,) distance from each requested point to the surface [m].
         frames: (n, 3, 3) contact frames T_i (eq. 3), columns X_i, Y_i, Z_i = normal.
-        facets: (n,) index of the hull facet each contact lies on.
+        facets: (n,) index of the facet each contact lies on (of the touched surface).
+        surface: the surface model the contacts were projected on (``"mesh"`` or ``"hull"``).
+        surface_distances: (n,) distance of each contact from the object's real surface [m]
+            (0 on the mesh; over a concavity, how far a contact on the hull is from it).
     """
 
     requested: np.ndarray
@@ -126,9 +134,13 @@ class ContactSet:
     distances: np.ndarray
     frames: np.ndarray
     facets: np.ndarray
+    surface: str = "mesh"
+    surface_distances: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         require_finite("contacts", positions=self.positions, normals=self.normals, frames=self.frames)
+        if self.surface_distances is None:
+            object.__setattr__(self, "surface_distances", readonly(np.zeros(len(self.positions))))
 
     def __len__(self) -> int:
         return len(self.positions)
@@ -146,12 +158,13 @@ class ContactSet:
 
 
 class _Projector:
-    """Nearest-point queries on a hull: fcl finds the facet, exact geometry refines it."""
+    """Nearest-point queries on the touched surface: fcl finds the facet, exact geometry refines it."""
 
     def __init__(self, obj: RigidObject):
-        geometry = obj.hull_geometry
+        geometry = obj.touched_geometry
+        self.on_hull = obj.on_hull
         self.faces = geometry.faces
-        self.face_normals = np.asarray(obj.hull.face_normals, dtype=float)
+        self.face_normals = np.asarray(obj.touched_normals, dtype=float)
         self.triangles = geometry.triangles
         self._object = geometry.placed()
         self._size = obj.size
@@ -185,12 +198,25 @@ class _Projector:
         # on an edge or a vertex: mean of the normals of the facets that touch it
         on = self.faces[facet][w > tol.on_edge]
         touching = [f for f in self._around(facet) if np.isin(on, self.faces[f]).all()]
-        n = self.face_normals[touching].sum(axis=0)
+        if self.on_hull or len(on) != 1:
+            n = self.face_normals[touching].sum(axis=0)
+        else:  # a vertex of the real mesh: angle-weighted, so its triangulation does not tilt it
+            n = sum(self._angle(f, int(on[0])) * self.face_normals[f] for f in touching)
         return n / np.linalg.norm(n)
+
+    def _angle(self, facet: int, vertex: int) -> float:
+        """The interior angle of a triangle at one of its vertices [rad]."""
+        corners = self.triangles[facet]
+        k = int(np.flatnonzero(self.faces[facet] == vertex)[0])
+        a, b = corners[(k + 1) % 3] - corners[k], corners[(k + 2) % 3] - corners[k]
+        return math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b))
 
 
 def project_contacts(obj: RigidObject, points: Any) -> ContactSet:
-    """Project requested contact points onto the object's hull and build contact frames.
+    """Project requested contact points onto the object's surface and build contact frames.
+
+    The surface is the one the object's ``surface`` model touches: the real mesh (open
+    meshes included) or the convex hull.
 
     Args:
         obj: the object.
@@ -232,8 +258,9 @@ def project_contacts(obj: RigidObject, points: Any) -> ContactSet:
         distances.append(d)
     positions_a = np.array(positions)
     check_contact_geometry(positions_a, obj.size)
-    if not obj.convex:
-        _warn_air(obj, positions_a)
+    gaps = np.zeros(len(positions_a))
+    if not obj.convex and obj.on_hull:
+        gaps = _warn_air(obj, positions_a)
     return ContactSet(
         requested=readonly(requested),
         positions=readonly(positions_a),
@@ -241,11 +268,17 @@ def project_contacts(obj: RigidObject, points: Any) -> ContactSet:
         distances=readonly(distances),
         frames=readonly([contact_frame(nv) for nv in normals]),
         facets=np.array(facets, dtype=np.int64),
+        surface="hull" if obj.surface == "hull" else "mesh",
+        surface_distances=readonly(gaps),
     )
 
 
-def _warn_air(obj: RigidObject, positions: np.ndarray) -> None:
-    """Warn (once) when contacts on the hull of a non-convex mesh are away from its surface."""
+def _warn_air(obj: RigidObject, positions: np.ndarray) -> np.ndarray:
+    """Warn (once) when contacts on the hull of a non-convex mesh are away from its surface.
+
+    Returns:
+        (n,) each contact's distance from the mesh's surface [m].
+    """
     mesh = obj.mesh_geometry.placed()
     gaps = np.array([point_distance(mesh, p)[0] for p in positions])
     far = np.flatnonzero(gaps > tol.air * obj.size)
@@ -258,6 +291,7 @@ def _warn_air(obj: RigidObject, positions: np.ndarray) -> None:
             HandposeWarning,
             stacklevel=3,
         )
+    return gaps
 
 
 def check_contact_geometry(positions: np.ndarray, size: float) -> None:

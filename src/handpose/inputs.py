@@ -34,6 +34,10 @@ GRAVITY = (1e-3, 1e3)  # [m/s^2]
 SIZE = (1e-4, 1e3)  # [m]: object size (largest extent) after scaling
 MU = (0.0, 10.0)  # friction coefficient; below tol.mu_zero a contact is frictionless
 CONTACTS = (3, 64)  # number of contacts
+# the surface the fingers touch: the mesh's own ("mesh") or its convex hull ("hull", the
+# paper's model of a convex object)
+SURFACES = ("mesh", "hull")
+DEFAULT_SURFACE = "mesh"
 
 
 def _float(name: str, value: Any) -> float:
@@ -104,6 +108,17 @@ class MassRule:
     mass: float | None
     density: float | None
     source: str
+
+
+def check_surface(value: Any) -> str:
+    """Return the surface model name (``"mesh"`` or ``"hull"``).
+
+    Raises:
+        InputError: anything else, naming the known ones.
+    """
+    if not isinstance(value, str) or value not in SURFACES:
+        raise InputError(f"unknown surface {value!r}; known: {', '.join(SURFACES)}")
+    return value
 
 
 def mass_rule(mass: Any = None, density: Any = None, description: dict[str, Any] | None = None) -> MassRule:

@@ -1,7 +1,9 @@
-"""Rigid objects from meshes: convex hull, mass properties, shipped objects.
+"""Rigid objects from meshes: the surface the fingers touch, mass properties, shipped objects.
 
-The paper's objects are convex, so fingers touch the convex hull of whatever mesh handpose
-is given. The mass properties are the mesh's own when it is a closed volume (a watertight,
+The fingers touch the object's real surface (``surface="mesh"``, the default) or its convex
+hull (``surface="hull"``, the paper's model: exact for its convex objects). For a closed
+convex mesh the two are the same surface (to ``tol.convex_volume``), and the hull's clean
+facets are used for both. The mass properties are the mesh's own when it is a closed volume (a watertight,
 consistently wound mesh, convex or not) and its hull's otherwise, with a uniform density;
 ``mass_from`` says which. Both are decided on the mesh as given once coincident vertices
 are merged: zero-area faces (a T-junction's filler, collinear corners) are part of a closed
@@ -13,6 +15,7 @@ file give the same object.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import warnings
@@ -26,7 +29,7 @@ from ._io import read_toml
 from ._resources import data_dir, shipped_names
 from ._util import readonly, require_finite
 from .exceptions import HandposeWarning, InputError, MeshError, UnknownName
-from .inputs import MASS, SIZE, check_mass, check_scale, mass_rule, parse_points
+from .inputs import DEFAULT_SURFACE, MASS, SIZE, check_mass, check_scale, check_surface, mass_rule, parse_points
 from .tolerances import tol
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -65,6 +68,7 @@ class RigidObject:
         size: largest extent of the hull's bounding box [m]; length tolerances scale with it.
         description: free text from the object's TOML, if any.
         default_contacts: (n, 3) contacts from the object's TOML [m], or None.
+        surface: the surface the fingers touch: ``"mesh"`` (the real one) or ``"hull"``.
     """
 
     name: str
@@ -84,6 +88,7 @@ class RigidObject:
     size: float
     description: str = ""
     default_contacts: np.ndarray | None = None
+    surface: str = DEFAULT_SURFACE
 
     def __post_init__(self) -> None:
         require_finite("object", mass=self.mass, com=self.com, inertia=self.inertia, volume=self.volume)
@@ -109,6 +114,65 @@ class RigidObject:
 
         faces = np.asarray(self.mesh.faces)[_facets_with_area(self.mesh)]  # no surface of their own
         return MeshGeometry(self.mesh.vertices, faces)
+
+    @property
+    def on_hull(self) -> bool:
+        """Whether the fingers touch the convex hull: ``surface="hull"``, or a closed convex mesh.
+
+        A closed convex mesh is its own hull (to ``tol.convex_volume``): both surface models
+        then use the hull's facets, so they give the same contacts bit for bit.
+        """
+        return self.surface == "hull" or self.convex
+
+    @property
+    def touched_geometry(self) -> MeshGeometry:
+        """The surface the fingers touch as collision geometry (the hull's or the mesh's)."""
+        return self.hull_geometry if self.on_hull else self.mesh_geometry
+
+    @functools.cached_property
+    def touched_normals(self) -> np.ndarray:
+        """(f, 3) outward unit normals of the touched geometry's faces (read-only).
+
+        The hull's facet normals; a closed mesh's face normals (it is wound outward); for an
+        open or inconsistently wound mesh, the winding is made consistent per connected
+        piece and each piece is turned so that its normals point away from the hull's
+        centroid on average (area-weighted): an open surface has no inside, so this is a
+        convention, right for open containers and shells.
+        """
+        if self.on_hull:
+            return readonly(np.asarray(self.hull.face_normals, dtype=float))
+        geometry = self.mesh_geometry
+        tri = geometry.triangles
+        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        normals = cross / np.linalg.norm(cross, axis=1, keepdims=True)
+        if self.mass_from == "hull":  # open or inconsistently wound
+            normals = _oriented_normals(geometry.vertices, geometry.faces, normals, np.asarray(self.hull.centroid))
+        return readonly(normals)
+
+    def with_surface(self, surface: str) -> RigidObject:
+        """The same object with the fingers on another surface model (``"mesh"`` or ``"hull"``)."""
+        return dataclasses.replace(self, surface=check_surface(surface))
+
+
+def _oriented_normals(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Face normals made consistent per connected piece, each piece facing away from ``centre``."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    labels = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(faces))
+    out = normals.copy()
+    # consistent winding within each piece: flip faces whose shared edges run the same way
+    fixed = mesh.copy()
+    trimesh.repair.fix_winding(fixed)
+    flipped = np.einsum("ij,ij->i", np.asarray(fixed.face_normals), normals) < 0
+    out[flipped] *= -1
+    away = np.asarray(mesh.triangles_center) - centre
+    score = np.asarray(mesh.area_faces) * np.einsum("ij,ij->i", out, away)
+    for label in np.unique(labels):
+        piece = labels == label
+        if score[piece].sum() < 0:
+            out[piece] *= -1
+    return out
 
 
 def _read_mesh(path: Path) -> trimesh.Trimesh:
@@ -269,6 +333,7 @@ def load_object(
     scale: float | None = None,
     mass: float | None = None,
     density: float | None = None,
+    surface: str = DEFAULT_SURFACE,
 ) -> RigidObject:
     """Load a rigid object from a shipped name, an object TOML or a mesh file.
 
@@ -283,19 +348,22 @@ def load_object(
             description's scale. Default 1.
         mass: object mass [kg]; overrides everything else.
         density: uniform density [kg/m^3], used when ``mass`` is not given.
+        surface: what the fingers touch: ``"mesh"`` (the real surface) or ``"hull"`` (its
+            convex hull, the paper's model).
 
     Returns:
         The object, with read-only arrays.
 
     Raises:
         MeshError: missing, unreadable, empty, non-finite or flat mesh.
-        InputError: scale, mass or density out of range (see :mod:`handpose.inputs`).
+        InputError: scale, mass, density or surface out of range (see :mod:`handpose.inputs`).
         UnknownName: no shipped object has that name.
 
     Warns:
-        HandposeWarning: the input is not convex or not a closed volume, or its size
-            suggests a wrong scale.
+        HandposeWarning: the input is not a closed volume, or not convex with
+            ``surface="hull"``, or its size suggests a wrong scale.
     """
+    check_surface(surface)
     name, mesh_path, desc = _resolve_source(source)
     rule = mass_rule(mass, density, desc)
     scale_v = check_scale(desc.get("scale", 1.0) if scale is None else scale)
@@ -312,6 +380,7 @@ def load_object(
         mass_source=rule.source,
         description=str(desc.get("description", "")),
         default_contacts=default_contacts,
+        surface=surface,
     )
 
 
@@ -322,6 +391,7 @@ def object_from_mesh(
     scale: float = 1.0,
     mass: float | None = None,
     density: float | None = None,
+    surface: str = DEFAULT_SURFACE,
 ) -> RigidObject:
     """Make a rigid object from an in-memory trimesh mesh (same rules as load_object).
 
@@ -330,6 +400,7 @@ def object_from_mesh(
         InputError: scale, mass or density out of range, or both mass and density given.
     """
     rule = mass_rule(mass, density)
+    check_surface(surface)
     if len(getattr(mesh, "faces", ())) == 0:
         raise MeshError(f"mesh '{name}' holds no triangles")
     return _build(
@@ -340,6 +411,7 @@ def object_from_mesh(
         rule_mass=rule.mass,
         rule_density=rule.density,
         mass_source=rule.source,
+        surface=surface,
     )
 
 
@@ -354,6 +426,7 @@ def _build(
     mass_source: str,
     description: str = "",
     default_contacts: np.ndarray | None = None,
+    surface: str = DEFAULT_SURFACE,
 ) -> RigidObject:
     """Hull, checks, warnings and mass properties of a raw (unprocessed) mesh."""
     solid = _solid(raw, scale, source)
@@ -362,11 +435,11 @@ def _build(
         why = "not watertight" if not solid.watertight else "inconsistently wound"
         warnings.warn(
             f"mesh '{label}' is not a closed volume ({why}): its convex hull's volume, COM and "
-            "inertia are used",
+            "inertia are used" + (", the fingers touch the mesh's surface" if surface == "mesh" else ""),
             HandposeWarning,
             stacklevel=3,
         )
-    elif not solid.convex:
+    elif not solid.convex and surface == "hull":  # on the real surface a concavity is no problem
         warnings.warn(
             f"mesh '{label}' is not convex (its convex hull is {solid.hull_ratio:.3g} x its volume): "
             "the fingers touch the hull; the mass properties are the mesh's own",
@@ -409,6 +482,7 @@ def _build(
         size=size,
         description=description,
         default_contacts=None if default_contacts is None else readonly(default_contacts),
+        surface=surface,
     )
 
 

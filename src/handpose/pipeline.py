@@ -18,7 +18,7 @@ import numpy as np
 from .contacts import ContactSet, project_contacts
 from .exceptions import ContactError, HandposeWarning, InputError
 from .grasp import Grasp, build_grasp
-from .inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS, check_gravity, number
+from .inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS, check_gravity, check_surface, number
 from .objects import RigidObject, load_object
 from .posture import PostureResult, evaluate_posture, optimal_posture
 from .scene import Scene
@@ -103,7 +103,9 @@ def solve(scene: Scene) -> Solution:
         raise InputError("no object given: pass --object NAME|PATH or set 'object' in the scene")
     check_scene(scene)
     t = time.perf_counter()
-    obj = load_object(scene.object, scale=scene.scale, mass=scene.mass, density=scene.density)
+    obj = load_object(
+        scene.object, scale=scene.scale, mass=scene.mass, density=scene.density, surface=scene.surface
+    )
     return solve_object(obj, scene, {"load": time.perf_counter() - t})
 
 
@@ -114,6 +116,7 @@ def check_scene(scene: Scene) -> None:
         InputError, UnknownName: bad gravity, method, hand or margins.
     """
     check_gravity(scene.gravity)
+    check_surface(scene.surface)
     if scene.method not in ("closed_form", "numeric"):
         raise InputError(f"unknown posture method '{scene.method}'; known: closed_form, numeric")
     _hand_spec(scene.hand)

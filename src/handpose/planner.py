@@ -374,7 +374,9 @@ def plan(
     check_scene(scene)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    obj = load_object(scene.object, scale=scene.scale, mass=scene.mass, density=scene.density)
+    obj = load_object(
+        scene.object, scale=scene.scale, mass=scene.mass, density=scene.density, surface=scene.surface
+    )
     timings["load"] = time.perf_counter() - t0
     g = float(scene.gravity)
     margin, min_normal = planning_margins(scene, obj.mass * g)
@@ -387,6 +389,7 @@ def plan(
         "top": top,
         "candidates": candidates,
         "seed": seed,
+        "surface": obj.surface,
     }
     stages = dict.fromkeys(("sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"), 0)
     reporter = _Progress(progress)

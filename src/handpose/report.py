@@ -93,6 +93,8 @@ def to_dict(sol: Solution) -> dict[str, Any]:
                 "position": _list(contacts.positions[k]),
                 "normal": _list(contacts.normals[k]),
                 "projection_distance": float(contacts.distances[k]),
+                "surface": contacts.surface,
+                "surface_distance": float(contacts.surface_distances[k]),
                 "frame": _list(contacts.frames[k]),
             }
             for k in range(len(contacts))
@@ -122,6 +124,7 @@ def object_dict(obj: Any) -> dict[str, Any]:
         "inertia": _list(obj.inertia),
         "convex": obj.convex,
         "watertight": obj.watertight,
+        "surface": obj.surface,
         "hull": {
             "vertices": _list(obj.hull.vertices),
             "faces": np.asarray(obj.hull.faces, dtype=int).tolist(),

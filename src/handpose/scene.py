@@ -9,6 +9,7 @@ A scene holds the same keys as ``handpose solve``'s flags::
     posture = [20.0, 45.0]         # paper's (phi, theta) [deg]: evaluate there, don't optimize
     gravity = 9.81                 # [m/s^2]
     hand = "allegro_right"         # or "none"
+    surface = "mesh"               # fingers on the real surface, or "hull" (the paper's convex model)
     mu = 0.5                       # friction coefficient, or one per contact: [0.5, 0.5, 0.8]
     method = "closed_form"         # or "numeric" (frictionless model only)
     title = "Box in an Allegro hand"
@@ -25,7 +26,7 @@ import numpy as np
 
 from ._io import read_toml
 from .exceptions import InputError
-from .inputs import DEFAULT_GRAVITY, parse_mu, parse_points, parse_posture
+from .inputs import DEFAULT_GRAVITY, DEFAULT_SURFACE, check_surface, parse_mu, parse_points, parse_posture
 from .objects import MESH_SUFFIXES
 
 
@@ -53,6 +54,8 @@ class Scene:
             limits in the posture search (on by default).
         method: ``"closed_form"`` or ``"numeric"`` (frictionless model).
         title: a name for the scene, for summaries and pages.
+        surface: what the fingers touch: ``"mesh"`` (the object's real surface, default)
+            or ``"hull"`` (its convex hull, the paper's model).
     """
 
     object: str | None = None
@@ -69,6 +72,7 @@ class Scene:
     torque_limits: bool = True
     method: str = "closed_form"
     title: str | None = None
+    surface: str = DEFAULT_SURFACE
 
     def override(self, **changes: Any) -> Scene:
         """Return a copy with the given fields replaced; ``None`` values are ignored.
@@ -130,6 +134,11 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
                 f"scene key 'torque_limits' must be true or false, got {data['torque_limits']!r}"
             )
         values["torque_limits"] = data["torque_limits"]
+    if "surface" in data:
+        try:
+            values["surface"] = check_surface(data["surface"])
+        except InputError as err:
+            raise InputError(f"scene key 'surface': {err}") from err
     for key in ("hand", "method", "title"):
         if key in data:
             if not isinstance(data[key], str):
