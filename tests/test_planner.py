@@ -100,7 +100,7 @@ def test_the_json_has_the_plan_fields(tmp_path):
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
     assert doc["kind"] == "plan" and doc["schema_version"] == 2 and doc["realized"] is True
-    assert set(doc["settings"]) == {"hand", "mu", "margin", "min_normal", "top", "candidates", "seed"}
+    assert set(doc["settings"]) == {"hand", "mu", "margin", "min_normal", "top", "candidates", "seed", "surface"}
     assert set(doc["stages"]) == {"sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"}
     assert [g["rank"] for g in doc["grasps"]] == [1, 2]
     solve_doc = json.loads(run_cli("solve", "--object", "egg", "--mu", "0.5", "--json", "-").stdout)
@@ -284,3 +284,61 @@ def test_planned_grasps_keep_their_verdict_under_a_1e9_change(domino_plan_json):
             sol = _resolve(doc, q, check=False)
             assert sol.realized and sol.hand.holds, sol.reason
             assert sol.hand.min_clearance >= 0 and not sol.hand.reason
+
+
+# ---- the real surface ----
+def _cubes(path):
+    a = trimesh.creation.box(extents=(0.04, 0.04, 0.04))
+    b = a.copy()
+    a.apply_translation([-0.03, 0, 0])
+    b.apply_translation([0.03, 0, 0])
+    trimesh.util.concatenate([a, b]).export(path)
+    return path, (a, b)
+
+
+@pytest.mark.parametrize("hand", ["none", "allegro_right"])
+def test_two_cubes_are_planned_with_each_contact_on_a_cube(tmp_path, hand):
+    """Two disjoint cubes in one mesh: every planned contact lies on one of the cubes, normal its face's."""
+    path, cubes = _cubes(tmp_path / "cubes.stl")
+    result = plan(Scene(object=str(path), hand=hand), top=3, candidates=120)
+    assert result.grasps and result.settings["surface"] == "mesh"
+    for sol in result.grasps:
+        p = np.asarray(sol.contacts.positions)
+        gaps = np.min([trimesh.proximity.closest_point(c, p)[1] for c in cubes], axis=0)
+        assert gaps.max() < 1e-9  # on a cube (float32 STL coordinates are exact here)
+        axis = np.abs(np.asarray(sol.contacts.normals)).max(axis=1)
+        assert np.all(axis > 0.999) or hand == "none"  # a fingertip sits on a face, not an edge
+
+
+def test_a_ring_is_planned_on_its_real_surface(tmp_path):
+    """A thick ring (its hull closes the hole): every planned contact within 1e-9 of the real surface."""
+    ring = trimesh.creation.annulus(r_min=0.02, r_max=0.035, height=0.05)
+    ring.export(tmp_path / "ring.stl")
+    result = plan(Scene(object=str(tmp_path / "ring.stl"), hand="allegro_right"), top=3, candidates=150)
+    assert result.grasps
+    for sol in result.grasps:
+        _, d, tri = trimesh.proximity.closest_point(ring, np.asarray(sol.contacts.positions))
+        assert d.max() < 1e-9 * 0.07 + 1e-7  # float32 STL
+        assert np.all(np.einsum("ij,ij->i", ring.face_normals[tri], sol.contacts.normals) > 0.5)
+
+
+def test_a_fingertip_fits_a_slot_only_when_it_is_narrower():
+    """A contact on the floor of a 10 mm slot: a 4 mm tip fits, a 12 mm one would cut into the walls."""
+    from handpose.objects import object_from_mesh
+    from handpose.planner import _TipFit
+
+    base = trimesh.creation.box(extents=(0.06, 0.04, 0.02))
+    walls = [trimesh.creation.box(extents=(0.025, 0.04, 0.03)) for _ in range(2)]
+    walls[0].apply_translation([-0.0175, 0, 0.025])
+    walls[1].apply_translation([0.0175, 0, 0.025])
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        obj = object_from_mesh(trimesh.util.concatenate([base, *walls]), mass=0.1)
+    floor = np.array([[0.0, 0.0, 0.01]])
+    up = np.array([[0.0, 0.0, 1.0]])
+    assert _TipFit(obj, 0.004)(floor, up)
+    assert not _TipFit(obj, 0.012)(floor, up)
+    side = np.array([[0.03, 0.0, 0.0]])  # the outer wall: any tip fits
+    assert _TipFit(obj, 0.012)(side, np.array([[1.0, 0.0, 0.0]]))

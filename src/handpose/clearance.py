@@ -3,7 +3,14 @@
 The object sits in the world at its posture. For the IK, each hand link near the object
 gives one row pushing it out of a small margin (fcl signed distances between the link's
 convex hull and the object's); the exact check then measures every non-fingertip visual
-mesh against the hull, and the fingers against each other, with python-fcl.
+mesh against the object, and the fingers against each other, with python-fcl.
+
+The object is the surface the fingers touch (:attr:`handpose.objects.RigidObject.on_hull`):
+its convex hull, or, for a non-convex object on the real surface, its mesh as an fcl BVH
+(fcl handles any shape that way), so that a finger may reach into a handle or a cavity the
+hull would close. The hull, which contains the mesh, then only gives lower bounds (a link
+farther than the margin from the hull is farther from the mesh) and, for a link that
+already cuts into the mesh, the direction out of it (fcl's BVH distances are unsigned).
 """
 
 from __future__ import annotations
@@ -53,8 +60,9 @@ class PlacedObject:
         self.ik_normals, self.ik_offsets = self.normals[pick], self.offsets[pick]
         self.centre = vertices.mean(axis=0)
         self.radius = float(np.linalg.norm(vertices - self.centre, axis=1).max())
-        self.bvh = geometry.placed(pose)
+        self.bvh = obj.touched_geometry.placed(pose)  # exact distances: the touched surface
         self.convex = geometry.placed(pose, convex=True)
+        self.real = not obj.on_hull  # the BVH is the real (non-convex) mesh
 
     def signed_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return (d, plane) with d = max over facet planes of n.x - c: exact inside, <= outside."""
@@ -110,6 +118,7 @@ class ClearanceRows:
         self.body_fcl = [g.hull.placed(convex=True) for g in self.body]
         self.recent = np.full((len(self.body), 2), -np.inf)
         self.request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
+        self.plain = fcl.DistanceRequest(enable_nearest_points=True)
 
     def rows(
         self, data: Any, tips: np.ndarray, J: list[np.ndarray], it: int
@@ -144,11 +153,18 @@ class ClearanceRows:
             obj.setTransform(fcl_transform(M.homogeneous @ g.placement))
             res = fcl.DistanceResult()
             d = fcl.distance(obj, world.convex, self.request, res)
+            p_link, p_obj = (np.asarray(x) for x in res.nearest_points)
+            if world.real and d < MARGIN:  # near the hull: how near the real mesh?
+                real = fcl.DistanceResult()
+                d_real = fcl.distance(world.bvh, obj, self.plain, real)  # BVH first: its point first
+                if d_real > 0:
+                    d = d_real
+                    p_obj, p_link = (np.asarray(x) for x in real.nearest_points)
+                # else cutting into the mesh: the hull's signed distance says how to get out
             self.recent[k] = d, it
             worst = min(worst, d)
             if d >= MARGIN:
                 continue
-            p_link, p_obj = (np.asarray(x) for x in res.nearest_points)
             gap = p_link - p_obj if d > 0 else p_obj - p_link
             size = math.sqrt(gap @ gap)
             if size < tol.ik_converged:  # touching exactly: push along the nearest facet's normal
@@ -196,7 +212,7 @@ def measure(hand: HandModel, data: Any, world: PlacedObject, near: float = 0.0) 
     """Exact clearance after forward kinematics into ``data``.
 
     Clearance is python-fcl's exact distance between each non-fingertip visual mesh and the
-    hull, taken in order of a lower bound (the distance of the link's convex hull) until no
+    object (its hull, or its real mesh), taken in order of a lower bound (the distance of the link's convex hull) until no
     remaining link can be closer. A mesh that intersects the hull gets minus its penetration
     depth (its deepest vertex or face centre inside the hull, at least ``MIN_DEPTH``).
     Finger collisions are fcl collisions between visual meshes of different fingers whose

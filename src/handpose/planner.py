@@ -177,15 +177,28 @@ class Plan:
 
 
 class _Surface:
-    """Area-uniform points on the hull and ray exits through it."""
+    """Area-uniform points on the touched surface (hull or real mesh) and ray exits through it."""
 
     def __init__(self, obj: RigidObject):
-        hull = obj.hull
-        self.vertices = np.asarray(hull.vertices)
-        self.faces = np.asarray(hull.faces)
-        self.normals = np.asarray(hull.face_normals)
-        self.offsets = np.einsum("ij,ij->i", self.normals, self.vertices[self.faces[:, 0]])
-        area = np.asarray(hull.area_faces)
+        self.on_hull = obj.on_hull
+        self.size = obj.size
+        if self.on_hull:
+            hull = obj.hull
+            self.vertices = np.asarray(hull.vertices)
+            self.faces = np.asarray(hull.faces)
+            self.normals = np.asarray(hull.face_normals)
+            self.offsets = np.einsum("ij,ij->i", self.normals, self.vertices[self.faces[:, 0]])
+            area = np.asarray(hull.area_faces)
+        else:  # the real surface: its faces with an area, their outward normals
+            import trimesh
+
+            geometry = obj.mesh_geometry
+            self.vertices, self.faces = geometry.vertices, geometry.faces
+            self.normals = np.asarray(obj.touched_normals)
+            tri = geometry.triangles
+            area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+            mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
+            self.rays = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)  # an rtree of the triangles
         self.cdf = np.cumsum(area) / area.sum()
 
     def sample(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -199,7 +212,20 @@ class _Surface:
         return p, self.normals[f]
 
     def exit(self, p: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(exit points, their facets' normals) of rays p + t d (d unit) leaving the hull."""
+        """(exit points, their facets' normals) of rays p + t d (d unit) leaving the surface.
+
+        On the real mesh the exit is the first triangle the ray meets (it starts just
+        inside): it leaves the piece of the object it entered, not the hull. A ray that
+        meets nothing (an open mesh) gives NaN.
+        """
+        if not self.on_hull:
+            points, normals = np.full_like(p, np.nan), np.full_like(p, np.nan)
+            where, ray, tri = self.rays.intersects_location(p, d, multiple_hits=False)
+            if len(ray):
+                ahead = np.einsum("ij,ij->i", where - p[ray], d[ray]) > 0
+                points[ray[ahead]] = where[ahead]
+                normals[ray[ahead]] = self.normals[tri[ahead]]
+            return points, normals
         rate = d @ self.normals.T  # (k, F)
         room = self.offsets[None] - p @ self.normals.T
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -243,7 +269,7 @@ def _opposed(
     """Thumb on the surface, two fingers side by side opposite it (see the module docstring)."""
     p, n = surface.sample(rng, k)
     d = _tilt(-n, cone * np.sqrt(rng.random(k)), rng)  # within the (planned) friction cone
-    q, nq = surface.exit(p - 1e-9 * size * n, d)
+    q, nq = surface.exit(p - (1e-9 if surface.on_hull else 1e-6) * size * n, d)
     width = np.linalg.norm(q - p, axis=1)
     if reach is not None:
         lo, hi = reach.width
@@ -251,8 +277,10 @@ def _opposed(
     else:
         lo, hi = 0.0, math.inf
         spacing = rng.uniform(*POINT_SPACING, size=k) * size
-    t = _tangent(nq, rng)
+    t = _tangent(np.where(np.isfinite(nq), nq, n), rng)
     for i in range(k):
+        if not math.isfinite(width[i]):  # the ray left through a hole of an open mesh
+            continue
         out.widths.append(float(width[i]))
         if width[i] < lo:
             out.too_small += 1
@@ -361,7 +389,7 @@ def plan(
     from .grasp import build_grasp
     from .objects import load_object
     from .pipeline import check as run_check
-    from .pipeline import check_scene, planning_margins, solve_object
+    from .pipeline import POINT_FINGER_RADIUS, check_scene, planning_margins, solve_object
 
     if candidates is None:
         candidates = default_candidates(scene.hand)
@@ -396,6 +424,7 @@ def plan(
     rng = np.random.default_rng(seed)
     surface = _Surface(obj)
     reach = hand_reach(hand) if hand is not None else None
+    fits = None if obj.on_hull else _TipFit(obj, reach.tip_radius if reach is not None else POINT_FINGER_RADIUS)
     cone = math.atan(float(np.min(np.atleast_1d(scene.mu))) / margin)
 
     # 1. sample
@@ -425,7 +454,7 @@ def plan(
     def screen(batch: list[np.ndarray]) -> None:
         models, grasps = [], []
         for p in batch:
-            grasp = _grasp(obj, p, build_grasp)
+            grasp = _grasp(obj, p, build_grasp, fits)
             if grasp is None:
                 continue
             grasps.append(grasp)
@@ -559,8 +588,11 @@ def _key(sol: Any) -> tuple[float, ...]:
     return tuple(np.asarray(sol.contacts.positions).ravel().tolist())
 
 
-def _grasp(obj: RigidObject, points: np.ndarray, build_grasp: Any) -> Any:
-    """The grasp of a candidate contact set, or None when its contacts are unusable."""
+def _grasp(obj: RigidObject, points: np.ndarray, build_grasp: Any, fits: _TipFit | None = None) -> Any:
+    """The grasp of a candidate contact set, or None when its contacts are unusable.
+
+    On the real surface (``fits`` given) a contact counts only where the fingertip fits.
+    """
     import warnings
 
     from .contacts import project_contacts
@@ -569,9 +601,39 @@ def _grasp(obj: RigidObject, points: np.ndarray, build_grasp: Any) -> Any:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # 'touches air' on a concave mesh: judged by the ranking
-            return build_grasp(obj, project_contacts(obj, points))
+            contacts = project_contacts(obj, points)
     except HandposeError:  # coincident, collinear or too far after a perturbation
         return None
+    if fits is not None and not fits(contacts.positions, contacts.normals):
+        return None
+    try:
+        return build_grasp(obj, contacts)
+    except HandposeError:
+        return None
+
+
+class _TipFit:
+    """Whether a fingertip sphere touching the real surface at a contact stays out of it.
+
+    A sphere of radius r touching at p with outward normal n is centred at c = p + r n; it
+    penetrates no other part of the surface (a concavity's walls, a neighbouring piece)
+    when the distance from c to the mesh is at least r, within ``tol.tip_fit * r`` (scan
+    noise, the facets of a curved surface).
+    """
+
+    def __init__(self, obj: RigidObject, radius: float):
+        self.radius = radius
+        self.mesh = obj.mesh_geometry.placed()
+
+    def __call__(self, positions: np.ndarray, normals: np.ndarray) -> bool:
+        from .collision import point_distance
+        from .tolerances import tol
+
+        r = self.radius
+        for p, n in zip(np.asarray(positions), np.asarray(normals)):
+            if point_distance(self.mesh, p + r * n)[0] < (1.0 - tol.tip_fit) * r:
+                return False
+        return True
 
 
 def _no_grasp_reason(stages: dict[str, int], hand: str | None, check: bool) -> str:

@@ -43,6 +43,9 @@ class Tolerances:
             below which the mesh counts as convex.
         air: distance from the mesh's real surface, as a fraction of the object size,
             above which a contact placed on the hull of a non-convex mesh touches air.
+        tip_fit: how deep, as a fraction of the fingertip radius, a planned fingertip sphere
+            on the real surface may reach into the surface around its contact (scan noise and
+            the facets of a curved surface; a concavity narrower than the tip is refused).
         size_warn_small: object size [m] below which a scale mistake is suspected.
         size_warn_large: object size [m] above which a scale mistake is suspected.
         angle: slack [rad] on the ranges of the posture angles (phi in [0, pi] ...).
@@ -90,6 +93,7 @@ class Tolerances:
     flat: float = 1e-9
     convex_volume: float = 1e-6
     air: float = 0.02
+    tip_fit: float = 0.05
     size_warn_small: float = 0.005
     size_warn_large: float = 2.0
     angle: float = 1e-12
