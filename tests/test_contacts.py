@@ -421,3 +421,16 @@ def test_an_unknown_surface_model_is_refused():
     """surface must be mesh or hull; the error names both."""
     with pytest.raises(InputError, match="unknown surface 'convex'; known: mesh, hull"):
         load_object("box", surface="convex")
+
+
+def test_an_inconsistently_wound_open_mesh_gets_consistent_outward_normals():
+    """An open box with every other face flipped: each wall's normals point out."""
+    box = trimesh.creation.box(extents=(0.06, 0.08, 0.10))
+    box.update_faces(box.face_normals[:, 2] < 0.5)
+    faces = np.array(box.faces)
+    faces[::2] = faces[::2, ::-1]
+    mesh = trimesh.Trimesh(box.vertices, faces, process=False)
+    with pytest.warns(Warning, match="not a closed volume"):
+        obj = object_from_mesh(mesh, mass=0.2)
+    centres = obj.mesh_geometry.triangles.mean(axis=1)
+    assert np.all(np.einsum("ij,ij->i", obj.touched_normals, centres) > 0)

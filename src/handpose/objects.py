@@ -109,11 +109,16 @@ class RigidObject:
 
     @functools.cached_property
     def mesh_geometry(self) -> MeshGeometry:
-        """The input mesh as collision geometry (for the distance of contacts to its surface)."""
+        """The input mesh's outer surface as collision geometry (the real surface fingers touch).
+
+        Zero-area faces have no surface of their own; the faces of a closed piece that lie
+        inside another closed piece (a mesh made of overlapping solids, as modelling tools
+        and generated datasets write them) are inside the object: both are left out.
+        """
         from .collision import MeshGeometry
 
-        faces = np.asarray(self.mesh.faces)[_facets_with_area(self.mesh)]  # no surface of their own
-        return MeshGeometry(self.mesh.vertices, faces)
+        keep = _facets_with_area(self.mesh) & ~_buried_faces(self.mesh)
+        return MeshGeometry(self.mesh.vertices, np.asarray(self.mesh.faces)[keep])
 
     @property
     def on_hull(self) -> bool:
@@ -154,18 +159,74 @@ class RigidObject:
         return dataclasses.replace(self, surface=check_surface(surface))
 
 
+MAX_PIECES_BURIED = 64  # connected pieces beyond which buried faces are not looked for
+
+
+def _buried_faces(mesh: trimesh.Trimesh) -> np.ndarray:
+    """(f,) faces whose centre lies inside another closed connected piece of the mesh.
+
+    Decided per face (a face half inside another piece is kept); meshes of one piece, or of
+    more than ``MAX_PIECES_BURIED`` pieces, have none.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(mesh.faces)
+    buried = np.zeros(n, dtype=bool)
+    pairs = np.asarray(mesh.face_adjacency)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else None
+    count, labels = connected_components(graph, directed=False) if graph is not None else (n, np.arange(n))
+    if count < 2 or count > MAX_PIECES_BURIED:
+        return buried
+    centres = np.asarray(mesh.triangles_center)
+    for k in range(count):
+        piece = mesh.submesh([np.flatnonzero(labels == k)], append=True, repair=False)
+        if not (piece.is_watertight and piece.is_winding_consistent):
+            continue
+        others = np.flatnonzero(labels != k)
+        buried[others] |= piece.contains(centres[others])
+    return buried
+
+
 def _oriented_normals(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray, centre: np.ndarray) -> np.ndarray:
-    """Face normals made consistent per connected piece, each piece facing away from ``centre``."""
+    """Face normals made consistent per connected piece, each piece facing away from ``centre``.
+
+    Two faces that share an edge are wound consistently when they run along it in opposite
+    directions; a breadth-first walk over the face adjacency flips the faces that are not.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import breadth_first_order, connected_components
+
     import trimesh
 
     mesh = trimesh.Trimesh(vertices, faces, process=False)
-    labels = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(faces))
+    pairs = np.asarray(mesh.face_adjacency)
     out = normals.copy()
-    # consistent winding within each piece: flip faces whose shared edges run the same way
-    fixed = mesh.copy()
-    trimesh.repair.fix_winding(fixed)
-    flipped = np.einsum("ij,ij->i", np.asarray(fixed.face_normals), normals) < 0
-    out[flipped] *= -1
+    n = len(faces)
+    if len(pairs):
+        edges = np.asarray(mesh.face_adjacency_edges)
+
+        def forward(f: np.ndarray, e: np.ndarray) -> np.ndarray:  # face f runs e[0] -> e[1]
+            rows = faces[f]
+            i = np.argmax(rows == e[:, :1], axis=1)
+            return rows[np.arange(len(f)), (i + 1) % 3] == e[:, 1]
+
+        same = forward(pairs[:, 0], edges) == forward(pairs[:, 1], edges)  # inconsistent pair
+        graph = sp.coo_matrix((same.astype(float) + 1.0, (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
+        graph = graph + graph.T
+        count, labels = connected_components(graph, directed=False)
+        flip = np.zeros(n, dtype=bool)
+        seen = np.zeros(n, dtype=bool)
+        for root in range(n):
+            if seen[root]:
+                continue
+            order, parent = breadth_first_order(graph, root, directed=False)
+            seen[order] = True
+            for f in order[1:]:
+                flip[f] = flip[parent[f]] ^ (graph[f, parent[f]] > 1.5)
+        out[flip] *= -1
+    else:
+        labels = np.arange(n)
     away = np.asarray(mesh.triangles_center) - centre
     score = np.asarray(mesh.area_faces) * np.einsum("ij,ij->i", out, away)
     for label in np.unique(labels):

@@ -259,6 +259,11 @@ POINT_FINGER_RADIUS = 0.012  # [m] point fingers without a hand: the Allegro's t
 def simulation_input(sol: Solution) -> Any:
     """The physics check's input (:class:`handpose.sim.SimGrasp`) for a solution.
 
+    The object is simulated as the surface its contacts were planned on: its convex hull,
+    or, for a non-convex object on its real surface, the convex pieces of its decomposition
+    (:func:`handpose.decomposition.decompose`, cached per mesh), with the object's own mass
+    properties either way.
+
     Raises:
         InputError: the solution holds nothing to check (no feasible posture, or a hand
             that cannot hold it).
@@ -287,6 +292,11 @@ def simulation_input(sol: Solution) -> Any:
             torques=None if hand.torques is None else dict(hand.torques),
         )
     mu = np.asarray(post.friction.mu) if post.friction is not None else np.full(n, CHECK_MU)
+    pieces = None
+    if not sol.object.on_hull:
+        from .decomposition import decompose
+
+        pieces = decompose(sol.object.mesh.vertices, sol.object.mesh.faces).pieces
     return SimGrasp(
         hull_vertices=np.asarray(sol.object.hull.vertices),
         hull_faces=np.asarray(sol.object.hull.faces),
@@ -301,6 +311,7 @@ def simulation_input(sol: Solution) -> Any:
         mu=mu,
         tip_radius=float(hand.tip_radius) if hand is not None else POINT_FINGER_RADIUS,
         hand=sim_hand,
+        pieces=pieces,
     )
 
 

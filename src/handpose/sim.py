@@ -6,8 +6,9 @@ optional extra (``pip install 'handpose[sim]'``), imported only inside the funct
 
 Scene (world frame: gravity along -Z, the object's COM at the origin):
 
-- the object: a free body, its convex hull as the collision geom, explicit mass, COM and
-  inertia;
+- the object: a free body, its convex hull as the collision geom, or the convex pieces of
+  its decomposition (a non-convex object on its real surface, :mod:`handpose.decomposition`),
+  one geom each; explicit mass, COM and inertia (the object's own, not the pieces');
 - with a hand: the URDF read by :class:`mujoco.MjSpec` with its visual meshes and tip links
   kept, the palm fixed at the base pose; the link meshes (MuJoCo collides their convex
   hulls) touch the object, the URDF's collision boxes are dropped (the last links' boxes are
@@ -165,6 +166,8 @@ class SimGrasp:
         mu: (n,) friction coefficients.
         tip_radius: fingertip sphere radius [m].
         hand: the hand, or None for point fingers.
+        pieces: convex pieces (vertices (v, 3) [m, mesh frame], faces (f, 3)) simulated in
+            place of the hull, or None to simulate the hull.
     """
 
     hull_vertices: np.ndarray
@@ -180,6 +183,7 @@ class SimGrasp:
     mu: np.ndarray
     tip_radius: float
     hand: SimHand | None = None
+    pieces: tuple[tuple[np.ndarray, np.ndarray], ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -390,6 +394,11 @@ def check_input(sim: SimGrasp) -> None:
     """
     _array(sim, "hull_vertices", (None, 3))
     _array(sim, "hull_faces", (None, 3))
+    for k, (vertices, faces) in enumerate(sim.pieces or ()):
+        for name, value in (("vertices", vertices), ("faces", faces)):
+            a = np.asarray(value, dtype=float)
+            if a.ndim != 2 or a.shape[1] != 3 or len(a) < 4 or not np.isfinite(a).all():
+                raise InputError(f"SimGrasp.pieces[{k}] {name} must be a finite (n, 3) array with n >= 4")
     _array(sim, "object_pose", (4, 4))
     _array(sim, "com", (3,))
     _array(sim, "inertia", (3, 3))
@@ -473,11 +482,13 @@ def _hand_spec(hand: SimHand) -> Any:
 def _add_object(spec: Any, sim: SimGrasp, s: SimSettings) -> None:
     mujoco = _mujoco()
     T = np.asarray(sim.object_pose, dtype=float)
-    spec.add_mesh(
-        name="object_hull",
-        uservert=np.asarray(sim.hull_vertices, dtype=float).reshape(-1).tolist(),
-        userface=np.asarray(sim.hull_faces, dtype=np.int64).reshape(-1).tolist(),
-    )
+    shapes = [(sim.hull_vertices, sim.hull_faces)] if sim.pieces is None else list(sim.pieces)
+    for k, (vertices, faces) in enumerate(shapes):
+        spec.add_mesh(
+            name="object_hull" if k == 0 else f"object_piece{k}",
+            uservert=np.asarray(vertices, dtype=float).reshape(-1).tolist(),
+            userface=np.asarray(faces, dtype=np.int64).reshape(-1).tolist(),
+        )
     body = spec.worldbody.add_body(name="object", pos=T[:3, 3].tolist(), quat=_quat(T[:3, :3]))
     body.add_freejoint(name="object")
     J = np.asarray(sim.inertia, dtype=float)
@@ -485,16 +496,17 @@ def _add_object(spec: Any, sim: SimGrasp, s: SimSettings) -> None:
     body.mass = float(sim.mass)
     body.ipos = np.asarray(sim.com, dtype=float).tolist()
     body.fullinertia = [J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]]
-    body.add_geom(
-        name="object",
-        type=mujoco.mjtGeom.mjGEOM_MESH,
-        meshname="object_hull",
-        contype=OBJECT_BIT,
-        conaffinity=HAND_BIT,
-        friction=[0.0, 0.0, 0.0],  # MuJoCo takes the larger of two geoms' values: the pad's
-        rgba=[0.9, 0.6, 0.2, 0.6],
-        **_contact_params(s),
-    )
+    for k in range(len(shapes)):
+        body.add_geom(
+            name="object" if k == 0 else f"object_piece{k}",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname="object_hull" if k == 0 else f"object_piece{k}",
+            contype=OBJECT_BIT,
+            conaffinity=HAND_BIT,
+            friction=[0.0, 0.0, 0.0],  # MuJoCo takes the larger of two geoms' values: the pad's
+            rgba=[0.9, 0.6, 0.2, 0.6],
+            **_contact_params(s),
+        )
 
 
 def _pad(body: Any, i: int, sim: SimGrasp, s: SimSettings) -> None:
@@ -621,6 +633,7 @@ class SimModel:
         ids = mujoco.mj_name2id
         self.object_body = ids(m, mujoco.mjtObj.mjOBJ_BODY, "object")
         self.object_geom = ids(m, mujoco.mjtObj.mjOBJ_GEOM, "object")
+        self.object_geoms = frozenset(int(g) for g in np.flatnonzero(m.geom_bodyid == self.object_body))
         self.pad_geoms = [ids(m, mujoco.mjtObj.mjOBJ_GEOM, f"pad{i}") for i in range(len(sim.mu))]
         self.normals = np.asarray(sim.normals, dtype=float)
         self.base = (
@@ -839,14 +852,15 @@ def _contact_forces(sm: SimModel) -> tuple[np.ndarray, set[str]]:
     for k in range(d.ncon):
         c = d.contact[k]
         g1, g2 = int(c.geom[0]), int(c.geom[1])
-        if sm.object_geom not in (g1, g2) or c.efc_address < 0:
+        on_object = g2 in sm.object_geoms
+        if not (on_object or g1 in sm.object_geoms) or c.efc_address < 0:
             continue
         mujoco.mj_contactForce(m, d, k, f6)
         # f6: in the contact frame (rows of c.frame), the force geom[0] exerts on geom[1]
         f = c.frame.reshape(3, 3).T @ f6[:3]
-        other = g1 if g2 == sm.object_geom else g2
+        other = g1 if on_object else g2
         if other in pad:
-            forces[pad[other]] += f if g2 == sm.object_geom else -f
+            forces[pad[other]] += f if on_object else -f
         elif f6[0] > 0:
             others.add(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, other) or f"geom {other}")
     return forces, others
