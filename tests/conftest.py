@@ -13,6 +13,7 @@ import pytest
 import trimesh
 from hypothesis import settings
 
+from handpose.decomposition import DecompositionSettings
 from handpose.contacts import ContactSet, contact_frame
 from handpose.objects import RigidObject
 
@@ -61,6 +62,9 @@ def _blas_core() -> str:
 
 
 SHIPPED = ["bottle", "box", "cylinder", "egg", "sphere"]
+CHEAP_DECOMPOSITION = DecompositionSettings(
+    threshold=0.1, resolution=500, mcts_iterations=30, mcts_nodes=8, preprocess_resolution=20
+)
 
 
 def point_object(mass: float = 1.0, com=(0.0, 0.0, 0.0), inertia=None) -> RigidObject:
@@ -173,3 +177,20 @@ def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> subpro
         timeout=timeout,
         env=env,
     )
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _decomposition_cache(tmp_path_factory):
+    """Decompositions go to a session folder (never the user's cache), with cheap CoACD settings."""
+    from handpose import decomposition
+
+    folder = tmp_path_factory.mktemp("cache")
+    old_env, old_settings = os.environ.get(decomposition.CACHE_ENV), decomposition.DEFAULT_SETTINGS
+    os.environ[decomposition.CACHE_ENV] = str(folder)
+    decomposition.DEFAULT_SETTINGS = CHEAP_DECOMPOSITION
+    yield folder
+    decomposition.DEFAULT_SETTINGS = old_settings
+    if old_env is None:
+        os.environ.pop(decomposition.CACHE_ENV, None)
+    else:
+        os.environ[decomposition.CACHE_ENV] = old_env

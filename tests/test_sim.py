@@ -223,3 +223,35 @@ def test_plan_check_drops_what_falls_and_counts_it():
     assert result.stages["checked"] == 2 and result.stages["held"] == len(result.grasps)
     for sol in result.grasps:
         assert sol.check is not None and sol.check.case("nominal").held
+
+
+def test_a_non_convex_object_is_simulated_as_its_convex_pieces(tmp_path):
+    """A ring on its real surface is simulated as its decomposition (its hole open), and holds;
+    on the hull model it is simulated as the hull, as before."""
+    import trimesh
+
+    from handpose.planner import plan
+
+    trimesh.creation.annulus(r_min=0.02, r_max=0.035, height=0.05).export(tmp_path / "ring.stl")
+    import warnings
+
+    for surface in ("mesh", "hull"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the hull model warns: not convex
+            scene = Scene(object=str(tmp_path / "ring.stl"), hand="allegro_right", surface=surface)
+            result = plan(scene, top=1, candidates=120)
+        sim = simulation_input(result.grasps[0])
+        model = hsim.SimModel(sim)
+        geoms = len(model.object_geoms)
+        if surface == "hull":
+            assert sim.pieces is None and geoms == 1
+            continue
+        assert sim.pieces is not None and geoms == len(sim.pieces) >= 3
+        axis = np.array([0.0, 0.0, 0.0])  # the hole's centre: inside the hull, outside every piece
+        from scipy.spatial import ConvexHull
+
+        for v, _ in sim.pieces:
+            eq = ConvexHull(v).equations
+            assert (axis @ eq[:, :3].T + eq[:, 3] > 0).any()
+        done = hsim.run_check(sim, ["nominal"])
+        assert done.ok, done.cases[0].reasons

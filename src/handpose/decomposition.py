@@ -19,6 +19,7 @@ import hashlib
 import io
 import os
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -193,7 +194,7 @@ def _read(path: Path) -> list[tuple[np.ndarray, np.ndarray]] | None:
     try:
         with np.load(path) as data:
             arrays = [data[f"arr_{i}"] for i in range(len(data.files))]
-    except (OSError, ValueError, KeyError):  # a damaged file: computed again, and replaced
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # damaged: computed again
         return None
     if not arrays or len(arrays) % 2:
         return None
