@@ -65,6 +65,9 @@ REACH_SAMPLES = 4000  # finger configurations sampled to find a hand's reach
 REACH_PERCENTILES = (2.0, 98.0)  # of the opposing configurations' apertures and spacings
 SPACING_SLACK = 0.002  # [m] index and middle tips stay this much farther apart than touching
 PROGRESS_EVERY = 0.25  # [s] between progress reports
+EXIT_TIE = 1e-6  # [object sizes] ray crossings this close count as one (touching pieces)
+PATCH = 0.25  # [tip radii] on the real surface, a pad rests on the surface this far around its contact ...
+PATCH_ANGLE = math.radians(35.0)  # ... whose normals are within this of the contact's (not a rim or an edge)
 
 
 @dataclass(frozen=True)
@@ -211,21 +214,16 @@ class _Surface:
         p = tri[:, 0] + a[:, None] * (tri[:, 1] - tri[:, 0]) + b[:, None] * (tri[:, 2] - tri[:, 0])
         return p, self.normals[f]
 
-    def exit(self, p: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def exit(self, p: np.ndarray, d: np.ndarray, least: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(exit points, their facets' normals) of rays p + t d (d unit) leaving the surface.
 
-        On the real mesh the exit is the first triangle the ray meets (it starts just
-        inside): it leaves the piece of the object it entered, not the hull. A ray that
-        meets nothing (an open mesh) gives NaN.
+        On the real mesh the ray leaves the object where it leaves the material it started
+        in (not the hull); of the places it leaves the object (across a hole or a gap it
+        enters and leaves again) the first at least ``least`` [m] away, else the farthest.
+        A ray that never leaves (an open mesh) gives NaN.
         """
         if not self.on_hull:
-            points, normals = np.full_like(p, np.nan), np.full_like(p, np.nan)
-            where, ray, tri = self.rays.intersects_location(p, d, multiple_hits=False)
-            if len(ray):
-                ahead = np.einsum("ij,ij->i", where - p[ray], d[ray]) > 0
-                points[ray[ahead]] = where[ahead]
-                normals[ray[ahead]] = self.normals[tri[ahead]]
-            return points, normals
+            return self._exit_mesh(p, d, least)
         rate = d @ self.normals.T  # (k, F)
         room = self.offsets[None] - p @ self.normals.T
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -233,6 +231,39 @@ class _Surface:
         j = np.argmin(t, axis=1)
         tj = t[np.arange(len(p)), j]
         return p + tj[:, None] * d, self.normals[j]
+
+
+    def _exit_mesh(self, p: np.ndarray, d: np.ndarray, least: float) -> tuple[np.ndarray, np.ndarray]:
+        """Ray exits through the real mesh, counting the closed pieces the ray is inside.
+
+        The ray starts inside one piece (depth 1); each surface it crosses leaves a piece
+        (its outward normal along the ray) or enters one; crossings within
+        ``EXIT_TIE * size`` of each other count together (two pieces that touch), and the
+        ray leaves the object where the depth reaches 0.
+        """
+        points, normals = np.full_like(p, np.nan), np.full_like(p, np.nan)
+        where, ray, tri = self.rays.intersects_location(p, d, multiple_hits=True)
+        if not len(ray):
+            return points, normals
+        t = np.einsum("ij,ij->i", where - p[ray], d[ray])
+        step = np.where(np.einsum("ij,ij->i", self.normals[tri], d[ray]) > 0, -1, 1)
+        order = np.lexsort((t, ray))
+        tie = EXIT_TIE * self.size
+        for r in np.unique(ray):
+            hits = order[ray[order] == r]
+            hits = hits[t[hits] > 0]
+            depth, k = 1, 0
+            while k < len(hits):
+                group = hits[(t[hits] >= t[hits[k]]) & (t[hits] <= t[hits[k]] + tie)]
+                depth = depth + int(step[group].sum())
+                if depth <= 0:  # out: an exit (the ray may enter again across a gap)
+                    last = group[np.argmax(t[group])]
+                    points[r], normals[r] = where[last], self.normals[tri[last]]
+                    if t[last] >= least:
+                        break
+                    depth = 0
+                k += len(group)
+        return points, normals
 
 
 def _tangent(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -269,13 +300,12 @@ def _opposed(
     """Thumb on the surface, two fingers side by side opposite it (see the module docstring)."""
     p, n = surface.sample(rng, k)
     d = _tilt(-n, cone * np.sqrt(rng.random(k)), rng)  # within the (planned) friction cone
-    q, nq = surface.exit(p - (1e-9 if surface.on_hull else 1e-6) * size * n, d)
+    lo, hi = reach.width if reach is not None else (0.0, math.inf)
+    q, nq = surface.exit(p - (1e-9 if surface.on_hull else 1e-6) * size * n, d, lo)
     width = np.linalg.norm(q - p, axis=1)
     if reach is not None:
-        lo, hi = reach.width
         spacing = rng.uniform(*reach.spacing, size=k)
     else:
-        lo, hi = 0.0, math.inf
         spacing = rng.uniform(*POINT_SPACING, size=k) * size
     t = _tangent(np.where(np.isfinite(nq), nq, n), rng)
     for i in range(k):
@@ -613,26 +643,39 @@ def _grasp(obj: RigidObject, points: np.ndarray, build_grasp: Any, fits: _TipFit
 
 
 class _TipFit:
-    """Whether a fingertip sphere touching the real surface at a contact stays out of it.
+    """Whether a fingertip sphere touching the real surface at a contact fits and rests there.
 
-    A sphere of radius r touching at p with outward normal n is centred at c = p + r n; it
-    penetrates no other part of the surface (a concavity's walls, a neighbouring piece)
-    when the distance from c to the mesh is at least r, within ``tol.tip_fit * r`` (scan
-    noise, the facets of a curved surface).
+    Fits: a sphere of radius r touching at p with outward normal n is centred at
+    c = p + r n; it penetrates no other part of the surface (a concavity's walls, a
+    neighbouring piece) when the distance from c to the mesh is at least r, within
+    ``tol.tip_fit * r`` (scan noise, the facets of a curved surface).
+
+    Rests: the surface around p is a patch the pad can press on, not a thin rim or a sharp
+    edge that the pad slides off: the points ``PATCH * r`` away from p in four tangent
+    directions project onto faces whose normals are within ``PATCH_ANGLE`` of n.
     """
 
     def __init__(self, obj: RigidObject, radius: float):
         self.radius = radius
         self.mesh = obj.mesh_geometry.placed()
+        self.normals = np.asarray(obj.touched_normals)
 
     def __call__(self, positions: np.ndarray, normals: np.ndarray) -> bool:
         from .collision import point_distance
         from .tolerances import tol
 
         r = self.radius
+        cos_limit = math.cos(PATCH_ANGLE)
         for p, n in zip(np.asarray(positions), np.asarray(normals)):
             if point_distance(self.mesh, p + r * n)[0] < (1.0 - tol.tip_fit) * r:
                 return False
+            t1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+            t1 /= np.linalg.norm(t1)
+            t2 = np.cross(n, t1)
+            for t in (t1, -t1, t2, -t2):
+                _, face = point_distance(self.mesh, p + PATCH * r * t)
+                if 0 <= face < len(self.normals) and self.normals[face] @ n < cos_limit:
+                    return False
         return True
 
 
