@@ -270,3 +270,24 @@ def test_tied_thumbs_are_not_decided_by_rounding(wobble):
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     points = np.array([[-0.0127, 0.0, -0.01], [-0.01, 0.0, -0.0254], [0.0127, 0.0, 0.0]])
     assert thumb_first_orders(normals, points)[0] == (2, 0, 1)
+
+
+def test_the_clearance_is_measured_against_the_real_mesh():
+    """A ring on its real surface: a link in its hole is 2 cm from the object (the hull says inside)."""
+    import warnings
+
+    import fcl
+
+    from handpose.clearance import PlacedObject
+    from handpose.objects import object_from_mesh
+
+    ring = trimesh.creation.annulus(r_min=0.02, r_max=0.035, height=0.05)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        real = PlacedObject(object_from_mesh(ring, mass=0.1), np.eye(4))
+        hull = PlacedObject(object_from_mesh(ring, mass=0.1, surface="hull"), np.eye(4))
+    probe = fcl.CollisionObject(fcl.Sphere(0.005), fcl.Transform())  # a 5 mm link in the hole
+    assert real.real and not hull.real
+    d_real = fcl.distance(real.bvh, probe, fcl.DistanceRequest(), fcl.DistanceResult())
+    assert d_real == pytest.approx(0.015, abs=1e-4)
+    assert fcl.collide(hull.convex, probe, fcl.CollisionRequest(), fcl.CollisionResult())

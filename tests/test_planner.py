@@ -342,3 +342,30 @@ def test_a_fingertip_fits_a_slot_only_when_it_is_narrower():
     assert not _TipFit(obj, 0.012)(floor, up)
     side = np.array([[0.03, 0.0, 0.0]])  # the outer wall: any tip fits
     assert _TipFit(obj, 0.012)(side, np.array([[1.0, 0.0, 0.0]]))
+
+
+def test_rays_leave_the_object_through_touching_pieces_and_across_gaps():
+    """Two cubes that touch: a ray leaves through the far cube; across a ring's hole, the far wall
+    when the near one is closer than the hand can close."""
+    import warnings
+
+    from handpose.objects import object_from_mesh
+    from handpose.planner import _Surface
+
+    a = trimesh.creation.box(extents=(0.04, 0.04, 0.04))
+    b = a.copy()
+    a.apply_translation([-0.02, 0, 0])
+    b.apply_translation([0.02, 0, 0])  # they share the face x = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cubes = object_from_mesh(trimesh.util.concatenate([a, b]), mass=0.1)
+        ring = object_from_mesh(trimesh.creation.annulus(r_min=0.02, r_max=0.035, height=0.05), mass=0.1)
+    start, inward = np.array([[-0.04 + 1e-7, 0.005, 0.003]]), np.array([[1.0, 0.0, 0.0]])
+    q, n = _Surface(cubes).exit(start, inward)
+    np.testing.assert_allclose(q, [[0.04, 0.005, 0.003]], atol=1e-12)
+    np.testing.assert_allclose(n, [[1.0, 0.0, 0.0]], atol=1e-12)
+    start = np.array([[-0.035 + 1e-7, 0.0, 0.0]])
+    near, _ = _Surface(ring).exit(start, inward)
+    far, n = _Surface(ring).exit(start, inward, least=0.03)
+    assert near[0, 0] == pytest.approx(-0.02, abs=1e-3)  # the wall's inner face
+    assert far[0, 0] == pytest.approx(0.035, abs=1e-3) and n[0, 0] > 0.9  # the far outer wall

@@ -201,10 +201,16 @@ def _oriented_normals(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarr
 
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     pairs = np.asarray(mesh.face_adjacency)
+    edges = np.asarray(mesh.face_adjacency_edges)
+    if len(pairs):  # across edges of exactly two faces only: a non-manifold edge joins pieces
+        ring = np.sort(np.asarray(mesh.edges), axis=1)
+        _, inverse, counts = np.unique(ring, axis=0, return_inverse=True, return_counts=True)
+        lookup = {tuple(e): c for e, c in zip(np.unique(ring, axis=0), counts)}
+        manifold = np.array([lookup[tuple(e)] == 2 for e in np.sort(edges, axis=1)], dtype=bool)
+        pairs, edges = pairs[manifold], edges[manifold]
     out = normals.copy()
     n = len(faces)
     if len(pairs):
-        edges = np.asarray(mesh.face_adjacency_edges)
 
         def forward(f: np.ndarray, e: np.ndarray) -> np.ndarray:  # face f runs e[0] -> e[1]
             rows = faces[f]

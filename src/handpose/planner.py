@@ -200,8 +200,7 @@ class _Surface:
             self.normals = np.asarray(obj.touched_normals)
             tri = geometry.triangles
             area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-            mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
-            self.rays = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)  # an rtree of the triangles
+            self.mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
         self.cdf = np.cumsum(area) / area.sum()
 
     def sample(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -241,12 +240,20 @@ class _Surface:
         ``EXIT_TIE * size`` of each other count together (two pieces that touch), and the
         ray leaves the object where the depth reaches 0.
         """
+        from trimesh.ray.ray_triangle import ray_triangle_id
+
         points, normals = np.full_like(p, np.nan), np.full_like(p, np.nan)
-        where, ray, tri = self.rays.intersects_location(p, d, multiple_hits=True)
+        tri, ray, where = ray_triangle_id(  # every hit (trimesh's intersectors merge coincident ones)
+            self.mesh.triangles, p, d, triangles_normal=self.mesh.face_normals, tree=self.mesh.triangles_tree
+        )
         if not len(ray):
             return points, normals
-        t = np.einsum("ij,ij->i", where - p[ray], d[ray])
         step = np.where(np.einsum("ij,ij->i", self.normals[tri], d[ray]) > 0, -1, 1)
+        # a ray through an edge or a vertex hits each face there: one crossing per direction
+        key = np.column_stack([ray, step, np.round(where / (EXIT_TIE * self.size))])
+        _, once = np.unique(key, axis=0, return_index=True)
+        tri, ray, where, step = tri[once], ray[once], where[once], step[once]
+        t = np.einsum("ij,ij->i", where - p[ray], d[ray])
         order = np.lexsort((t, ray))
         tie = EXIT_TIE * self.size
         for r in np.unique(ray):
