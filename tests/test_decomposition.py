@@ -99,3 +99,17 @@ def test_slivers_are_not_pieces():
     assert convex_piece(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.0]])) is None
     v, f = convex_piece(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]))
     assert trimesh.Trimesh(v, f, process=False).volume == pytest.approx(1 / 6)
+
+
+def test_the_pieces_of_a_closed_mesh_lie_on_its_surface(tmp_path, monkeypatch):
+    """Without CoACD's remeshing (a closed mesh), points of the ring's surface lie on the pieces'
+    union (where fingertips rest), not under a proud layer (~1 % of the size with remeshing)."""
+    from scipy.spatial import ConvexHull
+
+    monkeypatch.setenv(decomposition.CACHE_ENV, str(tmp_path))
+    mesh = ring()
+    pieces = decompose(mesh.vertices, mesh.faces).pieces
+    eqs = [ConvexHull(v).equations for v, _ in pieces]
+    points = trimesh.sample.sample_surface(mesh, 200, seed=2)[0]
+    depth = np.array([-min((p @ e[:, :3].T + e[:, 3]).max() for e in eqs) for p in points])
+    assert np.median(depth) < 1e-6 * 0.07

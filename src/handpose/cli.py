@@ -312,6 +312,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         _require_sim()
     sol = solve(_scene_from_args(args))
     if args.check and sol.realized:
+        if not sol.object.on_hull and sys.stderr.isatty() and not args.quiet:
+            sys.stderr.write("check   the object's convex pieces (once per mesh, then cached) ...\r")
+            sys.stderr.flush()
         sol = check(sol)
     return _write_outputs(sol, args)
 

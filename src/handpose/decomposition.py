@@ -44,6 +44,11 @@ class DecompositionSettings:
         mcts_iterations: its tree-search iterations per cut.
         mcts_nodes: its tree-search children per node.
         preprocess_resolution: the voxel resolution of its manifold pre-processing.
+        preprocess: ``"auto"``: no pre-processing for a closed mesh (a watertight,
+            consistently wound one: its pieces then lie on its surface exactly where it is
+            locally convex, where fingertips rest), CoACD's voxel remeshing for any other
+            (its pieces then stand ~1 % of the size proud of the surface); or ``"on"``,
+            ``"off"``.
         seed: its random seed (the result is deterministic for a seed).
     """
 
@@ -53,6 +58,7 @@ class DecompositionSettings:
     mcts_iterations: int = 150
     mcts_nodes: int = 20
     preprocess_resolution: int = 50
+    preprocess: str = "auto"
     seed: int = 0
 
 
@@ -126,6 +132,8 @@ def decompose(
     Raises:
         InputError: CoACD is not installed, or it returned no piece.
     """
+    import trimesh
+
     from ._io import write_atomic
 
     t0 = time.perf_counter()
@@ -137,7 +145,11 @@ def decompose(
     unit = (vertices - centre) / extent
     coacd = _coacd()
     version = getattr(coacd, "__version__", "?")
-    path = cache_dir() / "decompositions" / f"{_key(unit, faces, settings, version)}.npz"
+    mode = settings.preprocess
+    if mode == "auto":
+        mesh = trimesh.Trimesh(unit, faces, process=False)
+        mode = "off" if mesh.is_watertight and mesh.is_winding_consistent else "on"
+    path = cache_dir() / "decompositions" / f"{_key(unit, faces, settings, version + mode)}.npz"
     pieces = _read(path)
     cached = pieces is not None
     if pieces is None:
@@ -151,6 +163,7 @@ def decompose(
             mcts_iterations=settings.mcts_iterations,
             mcts_nodes=settings.mcts_nodes,
             preprocess_resolution=settings.preprocess_resolution,
+            preprocess_mode=mode,
             seed=settings.seed,
         )
         pieces = [p for p in (convex_piece(np.asarray(v, dtype=float)) for v, _ in parts) if p is not None]

@@ -584,6 +584,12 @@ def plan(
         stages["torque_ok"] = sum(h.holds and h.margin_reason() is None for h in hands)
     if check and grasps:
         t = time.perf_counter()
+        if not obj.on_hull:  # the real shape's convex pieces: computed once (cached), shown as a stage
+            from .decomposition import decompose
+
+            reporter("shape", 0, 1)
+            decompose(obj.mesh.vertices, obj.mesh.faces)
+            reporter("shape", 1, 1)
         checked = []
         for i, sol in enumerate(grasps):
             done = run_check(sol)
