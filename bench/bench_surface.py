@@ -66,6 +66,11 @@ def plan_one(path: str, scale: float, surface: str, candidates: int, check: bool
         row["gap"] = surface_gap(path, scale, pts, result.object.size)
         row["gap1"] = surface_gap(path, scale, np.asarray(result.grasps[0].contacts.positions), result.object.size)
         if check:
+            if surface == "mesh" and not result.object.on_hull:
+                from handpose.decomposition import decompose
+
+                d = decompose(result.object.mesh.vertices, result.object.mesh.faces)
+                row["decompose_s"], row["pieces"], row["cached"] = d.seconds, len(d.pieces), d.cached
             t = time.perf_counter()
             done = run_check(result.grasps[0], ["nominal"])
             row["held"] = bool(done.check.ok)
@@ -86,13 +91,24 @@ def decomposition_figures(path: str) -> None:
     m.apply_scale(1 / np.ptp(m.vertices, axis=0).max())
     rng = np.random.default_rng(0)
     pts = rng.uniform(*m.bounds, size=(40000, 3))
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n, pairs = len(m.faces), m.face_adjacency
+    _, labels = connected_components(coo_matrix((np.ones(len(pairs)), pairs.T), shape=(n, n)), directed=False)
     inside = np.zeros(len(pts), dtype=bool)
-    for body in m.split(only_watertight=False):
-        inside |= body.contains(pts)
+    for k in np.unique(labels):  # a union of closed pieces (trimesh's split needs networkx)
+        inside |= m.submesh([np.flatnonzero(labels == k)], append=True, repair=False).contains(pts)
+    mode = "off" if m.is_watertight and m.is_winding_consistent else "on"  # as handpose decides
     runs = {
-        "coacd 0.05": lambda: coacd.run_coacd(coacd.Mesh(m.vertices, m.faces), threshold=0.05),
+        "coacd 0.05": lambda: coacd.run_coacd(coacd.Mesh(m.vertices, m.faces), threshold=0.05, preprocess_mode=mode),
         "coacd 0.1 cheap": lambda: coacd.run_coacd(
-            coacd.Mesh(m.vertices, m.faces), threshold=0.1, resolution=1000, mcts_iterations=60, mcts_nodes=10
+            coacd.Mesh(m.vertices, m.faces),
+            threshold=0.1,
+            resolution=1000,
+            mcts_iterations=60,
+            mcts_nodes=10,
+            preprocess_mode=mode,
         ),
         "vhacd default": lambda: vhacdx.compute_vhacd(m.vertices, m.faces.astype(np.uint32)),
         "vhacd 32 hulls 1e5": lambda: vhacdx.compute_vhacd(
@@ -128,7 +144,7 @@ def main() -> int:
     args = parser.parse_args()
     chosen = meshes(args.root, args.count)
     if args.decompose:
-        for path, _ in chosen:
+        for path, _ in chosen[1:] + [(str(args.root / "bunny.obj"), 1.0)]:  # closed meshes (the mug is open)
             decomposition_figures(path)
         return 0
     totals = {"mesh": [], "hull": []}
@@ -142,6 +158,11 @@ def main() -> int:
                 f"{s}: {r['grasps']} grasps, worst {100 * r['gap']:.3f} % of size, rank-1 held {r['held']}, "
                 f"{r['plan_s']:.0f} s"
                 for s, r in rows.items()
+            )
+            + (
+                f"  decomposition {rows['mesh']['decompose_s']:.1f} s, {rows['mesh']['pieces']} pieces"
+                if "pieces" in rows["mesh"]
+                else ""
             ),
             flush=True,
         )

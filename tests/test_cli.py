@@ -142,7 +142,7 @@ def test_json_file_is_written_atomically(tmp_path):
 
 
 def test_messy_meshes_warn_and_succeed(tmp_meshes):
-    """A noisy scan and a non-convex ring on the hull model, an open mesh: a warning, exit 0, a valid result."""
+    """A noisy scan and a ring on the hull model, an open mesh: a warning, exit 0, a valid result."""
     cases = {
         "noisy": ("-0.04,0,0.01;0.035,0.02,0.012;0.035,-0.02,0.012", "not convex", "hull"),
         "open": (BOX_CONTACTS, "not watertight", "mesh"),
@@ -172,7 +172,8 @@ def test_messy_meshes_warn_and_succeed(tmp_meshes):
 def test_the_real_surface_is_the_default_and_the_json_says_so(tmp_meshes):
     """A ring solved without --surface: contacts on the mesh (distance 0), no warning; a bad name exits 2."""
     contacts = "-0.035,0,0.01;0.03,0.018,0.015;0.03,-0.018,0.015"
-    r = run_cli("solve", "--object", str(tmp_meshes["ring"]), "--mass", "0.2", f"--contacts={contacts}", "--json", "-")
+    ring = str(tmp_meshes["ring"])
+    r = run_cli("solve", "--object", ring, "--mass", "0.2", f"--contacts={contacts}", "--json", "-")
     assert r.returncode == 0 and r.stderr == "", r.stderr
     doc = json.loads(r.stdout)
     assert doc["object"]["surface"] == "mesh"

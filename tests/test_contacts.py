@@ -387,7 +387,8 @@ def test_a_point_between_two_cubes_goes_onto_a_cube():
     np.testing.assert_allclose(c.positions[0], [-0.01, 0.0, 0.0], atol=1e-12)  # the left cube's face
     np.testing.assert_allclose(c.normals[0], [1.0, 0.0, 0.0], atol=1e-12)
     with pytest.raises(ContactError, match="contact 1 .* is 20 mm from the surface"):  # the hull's top
-        project_contacts(obj.with_surface("hull"), [[-0.008, 0.0, 0.0], [-0.03, 0.021, 0.0], [-0.03, -0.021, 0.005]])
+        points = [[-0.008, 0.0, 0.0], [-0.03, 0.021, 0.0], [-0.03, -0.021, 0.005]]
+        project_contacts(obj.with_surface("hull"), points)
 
 
 def test_a_vertex_normal_of_the_real_mesh_is_angle_weighted():

@@ -100,7 +100,8 @@ def test_the_json_has_the_plan_fields(tmp_path):
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
     assert doc["kind"] == "plan" and doc["schema_version"] == 2 and doc["realized"] is True
-    assert set(doc["settings"]) == {"hand", "mu", "margin", "min_normal", "top", "candidates", "seed", "surface"}
+    keys = {"hand", "mu", "margin", "min_normal", "top", "candidates", "seed", "surface"}
+    assert set(doc["settings"]) == keys
     assert set(doc["stages"]) == {"sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"}
     assert [g["rank"] for g in doc["grasps"]] == [1, 2]
     solve_doc = json.loads(run_cli("solve", "--object", "egg", "--mu", "0.5", "--json", "-").stdout)

@@ -60,7 +60,7 @@ def test_override_mass_clears_density_and_vice_versa():
         ('object = "box"\nmass = true\n', "must be a number"),
         ('object = "box"\nhand = 1\n', "must be a string"),
         ('object = "box"\nwhatever = 1\n', "unknown key 'whatever'"),
-        ('object = "box"\nsurface = "convex"\n', "scene key 'surface': unknown surface 'convex'; known: mesh, hull"),
+        ('object = "box"\nsurface = "convex"\n', "scene key 'surface': unknown surface 'convex'"),
         ('object = "box"\ncontacts = [[1, 2], [3, 4]]\n', "points"),
     ],
 )

@@ -212,9 +212,10 @@ def measure(hand: HandModel, data: Any, world: PlacedObject, near: float = 0.0) 
     """Exact clearance after forward kinematics into ``data``.
 
     Clearance is python-fcl's exact distance between each non-fingertip visual mesh and the
-    object (its hull, or its real mesh), taken in order of a lower bound (the distance of the link's convex hull) until no
-    remaining link can be closer. A mesh that intersects the hull gets minus its penetration
-    depth (its deepest vertex or face centre inside the hull, at least ``MIN_DEPTH``).
+    object (its hull, or its real mesh), taken in order of a lower bound (the distance of the
+    link's convex hull) until no remaining link can be closer. A mesh that intersects the
+    object gets minus its penetration depth (its deepest vertex or face centre inside the
+    hull, at least ``MIN_DEPTH``).
     Finger collisions are fcl collisions between visual meshes of different fingers whose
     bounding spheres overlap; pairs that do not intersect but whose convex hulls come closer
     than ``near`` [m] get their exact mesh distance (``finger_distance``).

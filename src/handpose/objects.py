@@ -29,7 +29,16 @@ from ._io import read_toml
 from ._resources import data_dir, shipped_names
 from ._util import readonly, require_finite
 from .exceptions import HandposeWarning, InputError, MeshError, UnknownName
-from .inputs import DEFAULT_SURFACE, MASS, SIZE, check_mass, check_scale, check_surface, mass_rule, parse_points
+from .inputs import (
+    DEFAULT_SURFACE,
+    MASS,
+    SIZE,
+    check_mass,
+    check_scale,
+    check_surface,
+    mass_rule,
+    parse_points,
+)
 from .tolerances import tol
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -151,7 +160,8 @@ class RigidObject:
         cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         normals = cross / np.linalg.norm(cross, axis=1, keepdims=True)
         if self.mass_from == "hull":  # open or inconsistently wound
-            normals = _oriented_normals(geometry.vertices, geometry.faces, normals, np.asarray(self.hull.centroid))
+            centre = np.asarray(self.hull.centroid)
+            normals = _oriented_normals(geometry.vertices, geometry.faces, normals, centre)
         return readonly(normals)
 
     def with_surface(self, surface: str) -> RigidObject:
@@ -174,7 +184,8 @@ def _buried_faces(mesh: trimesh.Trimesh) -> np.ndarray:
     n = len(mesh.faces)
     buried = np.zeros(n, dtype=bool)
     pairs = np.asarray(mesh.face_adjacency)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else None
+    ones = np.ones(len(pairs))
+    graph = coo_matrix((ones, (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else None
     count, labels = connected_components(graph, directed=False) if graph is not None else (n, np.arange(n))
     if count < 2 or count > MAX_PIECES_BURIED:
         return buried
@@ -188,7 +199,9 @@ def _buried_faces(mesh: trimesh.Trimesh) -> np.ndarray:
     return buried
 
 
-def _oriented_normals(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray, centre: np.ndarray) -> np.ndarray:
+def _oriented_normals(
+    vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray, centre: np.ndarray
+) -> np.ndarray:
     """Face normals made consistent per connected piece, each piece facing away from ``centre``.
 
     Two faces that share an edge are wound consistently when they run along it in opposite

@@ -2,9 +2,12 @@
 
 ``plan`` answers "how should this object be held" from a mesh alone. Stages:
 
-1. **Sample** contact sets the hand could make. With a hand: the thumb on a point drawn
-   uniformly over the hull's area, the two fingers opposite it (antipodal style: the exit
-   point of a ray from the thumb along its inward normal, tilted within the friction cone),
+1. **Sample** contact sets the hand could make, on the surface the object's ``surface``
+   model touches (the real mesh, or the hull). With a hand: the thumb on a point drawn
+   uniformly over that surface's area, the two fingers opposite it (antipodal style: the exit
+   point of a ray from the thumb along its inward normal, tilted within the friction cone;
+   on the real mesh, where the ray leaves the object, across a gap when the near exit is
+   closer than the hand closes), on the real mesh only where a fingertip fits and rests,
    side by side along a random tangent, at a spacing the index and middle fingers can
    take; the thumb-to-fingers aperture and the spacing ranges come from the hand model
    (:func:`hand_reach`: its fingers' reachable opposing configurations), not from
@@ -154,7 +157,7 @@ class Plan:
         grasps: the kept grasps, best (least cost) first, each a complete solution.
         reason: why no grasp survived, or None.
         timings: seconds per stage.
-        screened: every screened contact set (n, 3, 3) (on the hull) with its screened
+        screened: every screened contact set (n, 3, 3) (on the touched surface) with its screened
             cost (n,) [N^2] (inf: holds at no screened posture), for benchmarks and tools.
     """
 
@@ -461,7 +464,8 @@ def plan(
     rng = np.random.default_rng(seed)
     surface = _Surface(obj)
     reach = hand_reach(hand) if hand is not None else None
-    fits = None if obj.on_hull else _TipFit(obj, reach.tip_radius if reach is not None else POINT_FINGER_RADIUS)
+    tip = reach.tip_radius if reach is not None else POINT_FINGER_RADIUS
+    fits = None if obj.on_hull else _TipFit(obj, tip)
     cone = math.atan(float(np.min(np.atleast_1d(scene.mu))) / margin)
 
     # 1. sample
