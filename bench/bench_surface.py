@@ -138,6 +138,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("root", type=Path, help="the pybullet_data folder")
     parser.add_argument("--count", type=int, default=30)
+    parser.add_argument("--first", type=int, default=0, help="skip the first meshes of the list")
     parser.add_argument("--candidates", type=int, default=300)
     parser.add_argument("--check", action="store_true", help="simulate each rank-1 grasp (nominal case)")
     parser.add_argument("--decompose", action="store_true", help="compare CoACD and V-HACD instead")
@@ -148,7 +149,7 @@ def main() -> int:
             decomposition_figures(path)
         return 0
     totals = {"mesh": [], "hull": []}
-    for path, scale in chosen:
+    for path, scale in chosen[args.first :]:
         rows = {s: plan_one(path, scale, s, args.candidates, args.check) for s in ("mesh", "hull")}
         for s, row in rows.items():
             totals[s].append(row)

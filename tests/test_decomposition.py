@@ -113,3 +113,26 @@ def test_the_pieces_of_a_closed_mesh_lie_on_its_surface(tmp_path, monkeypatch):
     points = trimesh.sample.sample_surface(mesh, 200, seed=2)[0]
     depth = np.array([-min((p @ e[:, :3].T + e[:, 3]).max() for e in eqs) for p in points])
     assert np.median(depth) < 1e-6 * 0.07
+
+
+def test_a_crashing_decomposition_is_retried_with_remeshing_then_refused(tmp_path, monkeypatch):
+    """CoACD runs in a child process: a crash without remeshing is retried with it; two crashes
+    are an InputError that names --surface hull (never a dead process)."""
+    from handpose.exceptions import InputError
+
+    monkeypatch.setenv(decomposition.CACHE_ENV, str(tmp_path))
+    real = decomposition._isolated
+    modes = []
+
+    def crash_without_remeshing(unit, faces, settings, mode):
+        modes.append(mode)
+        return None if mode == "off" else real(unit, faces, settings, mode)
+
+    monkeypatch.setattr(decomposition, "_isolated", crash_without_remeshing)
+    mesh = ring(12)
+    assert len(decompose(mesh.vertices, mesh.faces).pieces) >= 3 and modes == ["off", "on"]
+    monkeypatch.setattr(decomposition, "_isolated", lambda *args: None)
+    with pytest.raises(InputError, match="--surface hull"):
+        decompose(mesh.vertices * 1.1 + 0.01, mesh.faces)  # another mesh: not cached
+    monkeypatch.setattr(decomposition, "_CHILD", "import os; os.abort()")  # the child dies
+    assert real(mesh.vertices, mesh.faces, decomposition.DEFAULT_SETTINGS, "off") is None

@@ -153,20 +153,15 @@ def decompose(
     pieces = _read(path)
     cached = pieces is not None
     if pieces is None:
-        if hasattr(coacd, "set_log_level"):
-            coacd.set_log_level("error")
-        parts = coacd.run_coacd(
-            coacd.Mesh(unit, faces),
-            threshold=settings.threshold,
-            max_convex_hull=settings.max_pieces,
-            resolution=settings.resolution,
-            mcts_iterations=settings.mcts_iterations,
-            mcts_nodes=settings.mcts_nodes,
-            preprocess_resolution=settings.preprocess_resolution,
-            preprocess_mode=mode,
-            seed=settings.seed,
-        )
-        pieces = [p for p in (convex_piece(np.asarray(v, dtype=float)) for v, _ in parts) if p is not None]
+        parts = _isolated(unit, faces, settings, mode)
+        if parts is None and mode == "off":  # CoACD crashed on the mesh as given: remesh it first
+            parts = _isolated(unit, faces, settings, "on")
+        if parts is None:
+            raise InputError(
+                "the convex decomposition (CoACD) of the mesh failed; simulate its convex hull with "
+                "--surface hull"
+            )
+        pieces = [p for p in (convex_piece(v) for v in parts) if p is not None]
         if not pieces:
             raise InputError("the convex decomposition of the mesh returned no piece")
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -175,6 +170,63 @@ def decompose(
         write_atomic(path, buffer.getvalue())
     placed = tuple((readonly_copy(v * extent + centre), readonly_copy(f)) for v, f in pieces)
     return Decomposition(placed, time.perf_counter() - t0, cached, path)
+
+
+def _run_coacd(unit: np.ndarray, faces: np.ndarray, settings: DecompositionSettings, mode: str) -> list[np.ndarray]:
+    """CoACD's pieces' vertices (unit coordinates)."""
+    coacd = _coacd()
+    if hasattr(coacd, "set_log_level"):
+        coacd.set_log_level("error")
+    parts = coacd.run_coacd(
+        coacd.Mesh(unit, faces),
+        threshold=settings.threshold,
+        max_convex_hull=settings.max_pieces,
+        resolution=settings.resolution,
+        mcts_iterations=settings.mcts_iterations,
+        mcts_nodes=settings.mcts_nodes,
+        preprocess_resolution=settings.preprocess_resolution,
+        preprocess_mode=mode,
+        seed=settings.seed,
+    )
+    return [np.asarray(v, dtype=float) for v, _ in parts]
+
+
+_CHILD = """
+import sys, json, numpy as np
+from handpose.decomposition import DecompositionSettings, _run_coacd
+with np.load(sys.argv[1]) as data:
+    unit, faces = data["unit"], data["faces"]
+settings = DecompositionSettings(**json.loads(sys.argv[3]))
+parts = _run_coacd(unit, faces, settings, sys.argv[4])
+np.savez(sys.argv[2], *parts)
+"""
+
+
+def _isolated(
+    unit: np.ndarray, faces: np.ndarray, settings: DecompositionSettings, mode: str
+) -> list[np.ndarray] | None:
+    """CoACD run in a child Python process (it can crash on some meshes), or None when it failed.
+
+    A plain subprocess, not multiprocessing: it neither re-imports the caller's main module
+    nor needs a non-daemonic parent (Dask's workers are daemonic).
+    """
+    import dataclasses
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="handpose-coacd-") as folder:
+        given, taken = Path(folder) / "mesh.npz", Path(folder) / "pieces.npz"
+        np.savez(given, unit=unit, faces=faces)
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+        options = json.dumps(dataclasses.asdict(settings))
+        args = [sys.executable, "-c", _CHILD, str(given), str(taken), options, mode]
+        done = subprocess.run(args, env=env, capture_output=True, check=False)
+        if done.returncode != 0 or not taken.is_file():
+            return None
+        with np.load(taken) as data:
+            return [np.asarray(data[f"arr_{i}"], dtype=float) for i in range(len(data.files))]
 
 
 def convex_piece(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
