@@ -64,7 +64,7 @@ def sweep_problem(name: str, mu: float, n: int) -> tuple[FrictionModel, np.ndarr
     """The fixed-posture problems of a sweep over n directions: (model, U, H)."""
     obj = load_object(name)
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    model = FrictionModel(grasp, mu)
+    model = FrictionModel(grasp, mu, margin=1.0, min_normal=0.0)
     U = fibonacci_sphere(n)
     return model, U, model.rows.h(U)
 

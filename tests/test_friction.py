@@ -20,6 +20,7 @@ from handpose.posture import direction_from_angles
 from .conftest import SHIPPED, contact_set, point_object, run_cli
 
 G = 9.81
+PLAIN = {"margin": 1.0, "min_normal": 0.0}  # the plain Coulomb model (the classes default to S = 2, FN = M g)
 
 
 class Reference:
@@ -88,7 +89,7 @@ def test_fixed_posture_matches_clarabel_on_random_grasps():
         n = int(rng.integers(3, 5))
         grasp = random_grasp(rng, n)
         mu = rng.uniform(0.2, 1.2, n)
-        model = FrictionModel(grasp, mu, G)
+        model = FrictionModel(grasp, mu, G, **PLAIN)
         ref = Reference(grasp, mu)
         U = fibonacci_sphere(12) @ np.linalg.qr(rng.normal(size=(3, 3)))[0]
         batch = model.solve_many(U)
@@ -114,14 +115,14 @@ def test_forces_balance_gravity_and_respect_the_cones(name):
     """At the optimum: balance to 1e-9 relative, f_n >= 0 and |f_t| <= mu f_n."""
     obj = load_object(name)
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    res = friction_result(grasp, 0.5, G)
+    res = friction_result(grasp, 0.5, G, **PLAIN)
     assert res.feasible and res.model == "friction"
     Mg = obj.mass * G
     assert res.residual() < 1e-9 * Mg
     fr = res.friction
     assert (fr.normal_forces >= -1e-9 * Mg).all()
     assert (fr.friction_usage <= 1 + 1e-7).all()
-    model = FrictionModel(grasp, 0.5, G)
+    model = FrictionModel(grasp, 0.5, G, **PLAIN)
     assert model.violation(res.forces) < 1e-9
     assert res.cost == pytest.approx(float((np.asarray(res.forces) ** 2).sum()), rel=1e-12)
     assert res.cost >= fr.frictionless_cost * (1 - 1e-12)
@@ -132,7 +133,7 @@ def test_no_direction_of_a_dense_sweep_does_better(name, mu):
     """The global optimum is at most 1e-3 above the best of 20000 directions (in practice below)."""
     obj = load_object(name)
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    model = FrictionModel(grasp, mu, G)
+    model = FrictionModel(grasp, mu, G, **PLAIN)
     best = optimize_posture(model)
     assert best.feasible
     cost = model.solve_many(fibonacci_sphere(20000)).cost
@@ -147,7 +148,7 @@ def test_random_grasps_global_optimum():
     rng = np.random.default_rng(7)
     for _ in range(8):
         grasp = random_grasp(rng)
-        model = FrictionModel(grasp, rng.uniform(0.3, 1.0), G)
+        model = FrictionModel(grasp, rng.uniform(0.3, 1.0), G, **PLAIN)
         best = optimize_posture(model)
         batch = model.solve_many(fibonacci_sphere(10000))
         feasible, cost = batch.feasible, batch.cost
@@ -165,7 +166,7 @@ def test_resting_on_the_fingers_gives_the_papers_optimum():
         for a in (0, 2.1, 4.2)
     ]
     grasp = build_grasp(obj, project_contacts(obj, pts))
-    res = friction_result(grasp, 0.6, G)
+    res = friction_result(grasp, 0.6, G, **PLAIN)
     Mg = obj.mass * G
     assert res.cost == pytest.approx(Mg**2 / 3, rel=1e-6)
     # the object rests on the fingers (pushed up, the centroid below the COM) with the
@@ -183,7 +184,7 @@ def test_cost_never_increases_with_friction(name):
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
     costs = []
     for mu in (0.1, 0.2, 0.3, 0.5, 0.8, 1.2, 2.0):
-        best = optimize_posture(FrictionModel(grasp, mu, G))
+        best = optimize_posture(FrictionModel(grasp, mu, G, **PLAIN))
         costs.append(best.cost if best.feasible else math.inf)
     for a, b in zip(costs, costs[1:]):
         assert b <= a * (1 + 1e-6), costs
@@ -217,7 +218,7 @@ def test_frictionless_side_contacts_cannot_hold_at_any_posture(tmp_path):
     grasp = build_grasp(obj, project_contacts(obj, pts))
     sv = np.linalg.svd(normal_force_balance_matrix(grasp), compute_uv=False)
     assert sv.min() > 1e-3 * sv.max()
-    res = friction_result(grasp, 0.0, G)
+    res = friction_result(grasp, 0.0, G, **PLAIN)
     assert not res.feasible and "mu = 0" in res.friction.reason
     out = tmp_path / "r.json"
     r = run_cli(
@@ -240,7 +241,7 @@ def test_squeezing_makes_every_posture_feasible():
     """Two opposing contacts with friction can squeeze: every direction holds."""
     obj = load_object("sphere")
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    model = FrictionModel(grasp, 0.8, G)
+    model = FrictionModel(grasp, 0.8, G, **PLAIN)
     assert model.squeeze_margin() > 0
     best = optimize_posture(model)
     assert best.feasible_fraction == 1.0
@@ -252,7 +253,7 @@ def test_a_small_feasible_cap_is_found():
     """Little friction: only a small cap of directions holds; the search still finds its best."""
     obj = load_object("cylinder")
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    model = FrictionModel(grasp, 0.05, G)
+    model = FrictionModel(grasp, 0.05, G, **PLAIN)
     best = optimize_posture(model)
     assert best.feasible and best.feasible_fraction < 0.01
     batch = model.solve_many(fibonacci_sphere(50000))
@@ -265,7 +266,7 @@ def test_given_posture_is_evaluated():
     """--posture with --mu evaluates the friction optimum there."""
     obj = load_object("box")
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    res = friction_result(grasp, 0.5, G, posture=(math.radians(100), math.radians(10)))
+    res = friction_result(grasp, 0.5, G, posture=(math.radians(100), math.radians(10)), **PLAIN)
     u = direction_from_angles(math.radians(100), math.radians(10))
     ok, value = Reference(grasp, np.full(3, 0.5)).solve(u)
     assert res.mode == "given" and res.feasible == ok
@@ -277,7 +278,7 @@ def test_bad_mu_is_refused():
     grasp = random_grasp(np.random.default_rng(0))
     for bad in (-0.1, math.nan, [0.5, 0.5]):
         with pytest.raises(InputError):
-            FrictionModel(grasp, bad, G)
+            FrictionModel(grasp, bad, G, **PLAIN)
 
 
 def test_cli_friction_json_fields():
@@ -316,7 +317,7 @@ def test_frictionless_contacts_carry_no_tangential_force():
         grasp = random_grasp(rng, n)
         mu = rng.uniform(0.3, 1.0, n)
         mu[rng.choice(n, size=int(rng.integers(1, n)), replace=False)] = 0.0
-        model = FrictionModel(grasp, mu, G)
+        model = FrictionModel(grasp, mu, G, **PLAIN)
         ref = Reference(grasp, mu)
         for sol, value in _agreeing(model, ref, fibonacci_sphere(40)):
             f = np.asarray(sol.forces)
@@ -336,7 +337,7 @@ def _resting_box(mu):
     obj = load_object("box")  # 0.06 x 0.08 x 0.10, centred
     pts = [[-0.02, -0.02, -0.05], [0.02, -0.015, -0.05], [0.0, 0.025, -0.05]]
     grasp = build_grasp(obj, project_contacts(obj, pts))
-    return grasp, FrictionModel(grasp, mu, G)
+    return grasp, FrictionModel(grasp, mu, G, **PLAIN)
 
 
 @pytest.mark.parametrize("mu", [1e-1, 1e-2, 3e-3, 1e-3, 1e-4, 1e-6, 1e-9, 1e-12])
@@ -363,7 +364,7 @@ def test_little_friction_with_many_contacts_never_fails(n):
     for _ in range(6):
         grasp = random_grasp(rng, n)
         for mu in (1e-2, 2e-3, 1e-3, 1e-6, 1e-9):
-            model = FrictionModel(grasp, mu, G)
+            model = FrictionModel(grasp, mu, G, **PLAIN)
             best = optimize_posture(model)
             if best.feasible:
                 Mg = grasp.weight(G)
@@ -411,14 +412,23 @@ def test_margins_hold_exactly_and_match_the_reference(margin, min_normal):
     assert checked > 40
 
 
-def test_no_margin_and_no_squeeze_are_the_plain_model():
-    """S = 1 and FN = 0 give exactly the plain Coulomb answer (the defaults)."""
+def test_the_model_classes_default_to_the_pipelines_margins():
+    """Without margins, friction_result and FrictionModel plan as solve does (inputs.py's defaults)."""
+    from handpose.inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS
+    from handpose.pipeline import solve
+    from handpose.scene import Scene
+
     obj = load_object("egg")
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    plain = friction_result(grasp, 0.5, G)
-    explicit = friction_result(grasp, 0.5, G, margin=1.0, min_normal=0.0)
-    assert plain.cost == explicit.cost
-    np.testing.assert_array_equal(plain.forces, explicit.forces)
+    model = FrictionModel(grasp, 0.5, G)
+    assert model.margin == DEFAULT_MARGIN and model.min_normal == DEFAULT_MIN_NORMAL_WEIGHTS * obj.mass * G
+    by_default = friction_result(grasp, 0.5, G)
+    piped = solve(Scene(object="egg", mu=0.5, gravity=G)).posture
+    assert by_default.cost == piped.cost
+    np.testing.assert_array_equal(by_default.forces, piped.forces)
+    plain = friction_result(grasp, 0.5, G, **PLAIN)  # S = 1, FN = 0: asked for, given
+    assert plain.friction.margin == 1.0 and plain.friction.min_normal == 0.0
+    assert plain.cost < by_default.cost
 
 
 @pytest.mark.parametrize("name", SHIPPED)

@@ -322,7 +322,7 @@ def test_rotational_stiffness_matches_a_finite_difference_rotation():
     for name, mu in (("box", None), ("box", 0.5), ("egg", 0.8), ("bottle", 0.5)):
         obj = load_object(name)
         grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-        res = friction_result(grasp, mu) if mu else optimal_posture(grasp)
+        res = friction_result(grasp, mu, margin=1.0, min_normal=0.0) if mu else optimal_posture(grasp)
         P, com, F = np.asarray(grasp.contacts.positions), np.asarray(obj.com), np.asarray(res.forces)
         K = rotational_stiffness_matrix(P, com, F)
         h = 1e-6

@@ -141,7 +141,8 @@ def test_non_convex_ring_has_its_own_mass_properties(tmp_meshes):
     Density-based mass is then right (with the hull's volume it was 48 % too high), and the
     warning states the ratio.
     """
-    with pytest.warns(HandposeWarning, match=r"not convex \(its convex hull is 1.4\d x its volume"):
+    stated = r"not convex \(its convex hull's volume is 4\d(\.\d+)? % larger than its own"
+    with pytest.warns(HandposeWarning, match=stated):
         obj = load_object(tmp_meshes["ring"], density=1000.0)
     r1, r2, h = 0.02, 0.035, 0.05
     np.testing.assert_allclose(obj.com, 0.0, atol=1e-12)

@@ -58,7 +58,10 @@ def test_ranking_is_sorted_and_stages_shrink(which, request):
     assert costs == sorted(costs)
     st = result.stages
     assert st["sampled"] == 200 >= st["feasible"] >= st["exact"] >= len(result.grasps)
-    assert st["reachable"] >= st["torque_ok"] >= len(result.grasps)
+    if which == "egg_plan":  # with a hand; without one nothing reaches or has torques: null
+        assert st["reachable"] >= st["torque_ok"] >= len(result.grasps)
+    else:
+        assert st["reachable"] is None and st["torque_ok"] is None
 
 
 def test_the_hand_realizes_every_grasp(egg_plan):
@@ -172,9 +175,10 @@ def test_the_hand_reach_comes_from_its_model():
 @pytest.mark.parametrize(
     "args, text",
     [
-        (["--top", "0"], "top must be at least 1"),
-        (["--candidates", "0"], "candidates must be at least 1"),
-        (["--seed", "-1"], "seed must be at least 0"),
+        (["--top", "0"], "top must be a whole number in [1, 1000]"),
+        (["--candidates", "0"], "candidates must be a whole number in [1, 100000]"),
+        (["--candidates", "10000000"], "candidates must be a whole number in [1, 100000]"),
+        (["--seed", "-1"], "seed must be a whole number in [0, "),
         (["--hand", "alegro"], "unknown hand 'alegro'"),
         (["--object", "/no/such/mesh.stl"], "mesh file not found"),
     ],

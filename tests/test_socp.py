@@ -214,7 +214,7 @@ def test_solvers_agree_on_the_friction_problems_of_the_shipped_objects():
         obj = load_object(name)
         grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
         for mu in (0.2, 0.5, 1.0):
-            model = FrictionModel(grasp, mu)
+            model = FrictionModel(grasp, mu, margin=1.0, min_normal=0.0)
             U = fibonacci_sphere(300)
             H = model.rows.h(U)
             status_b, Y_b = _socp.solve_batch(model._P, model._c, model._G, H, model.rows.dims)

@@ -43,3 +43,17 @@ def mu_text(mu: Any) -> str:
     if np.all(values == values[0]):
         return f"{values[0]:g}"
     return "[" + ", ".join(f"{m:g}" for m in values) + "]"
+
+
+def distinct(value: float, limit: float, digits: int = 3) -> tuple[str, str]:
+    """``value`` and ``limit`` as text, with as many significant digits as tell them apart.
+
+    "error 0.1 mm, limit 0.1 mm" says nothing; "error 0.10004 mm, limit 0.1 mm" does.
+    At least ``digits``; equal numbers print alike.
+    """
+    a, b = f"{value:.{digits}g}", f"{limit:.{digits}g}"
+    for d in range(digits + 1, 18):
+        if a != b:
+            break
+        a, b = f"{value:.{d}g}", f"{limit:.{d}g}"
+    return a, b

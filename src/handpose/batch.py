@@ -37,10 +37,11 @@ from typing import Any
 
 import numpy as np
 
+from . import inputs
 from .exceptions import InputError
+from .inputs import DEFAULT_TIMEOUT
 from .objects import MESH_SUFFIXES
 
-DEFAULT_TIMEOUT = 600.0  # [s] per object: generous (a plan takes seconds)
 IN_FLIGHT_PER_WORKER = 2  # tasks submitted per worker at a time
 STATUSES = ("ok", "load_error", "input_error", "no_grasp", "timeout", "error")
 
@@ -70,18 +71,26 @@ class Job:
 
 @dataclass(frozen=True)
 class Settings:
-    """What every object of a batch is planned with (the plan options of the CLI)."""
+    """What every object of a batch is planned with (the plan options of the CLI).
 
-    hand: str = "none"
+    The defaults are :func:`handpose.plan`'s (from :mod:`handpose.inputs`); ``candidates``
+    None is the plan's count for the hand.
+    """
+
+    hand: str = inputs.DEFAULT_HAND
     mu: Any = None
     margin: float | None = None
     min_normal: float | None = None
-    top: int = 5
-    candidates: int = 400
-    seed: int = 0
+    top: int = inputs.DEFAULT_TOP
+    candidates: int | None = None
+    seed: int = inputs.DEFAULT_SEED
     check: bool = False
-    gravity: float = 9.81
+    gravity: float = inputs.DEFAULT_GRAVITY
     timeout: float = DEFAULT_TIMEOUT
+
+    def __post_init__(self) -> None:
+        if self.candidates is None:  # what plan() samples for this hand
+            object.__setattr__(self, "candidates", inputs.default_candidates(self.hand))
 
 
 def _identity(obj: str, scale: Any, mass: Any, density: Any) -> str:

@@ -47,6 +47,7 @@ def _join_signed_values(argv: list[str]) -> list[str]:
 
 
 def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
+    from . import inputs as d  # the defaults and ranges, stated once
     p.add_argument("scene", nargs="?", metavar="SCENE.toml", help="scene file (flags override it)")
     p.add_argument("--object", metavar="PATH|NAME", help="mesh file, object TOML or shipped name")
     p.add_argument("--scale", type=float, metavar="S", help="mesh units -> metres (0.001 for mm)")
@@ -56,7 +57,7 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
         "--density",
         type=float,
         metavar="KG_M3",
-        help="uniform density [kg/m^3] (default 1000 when no mass is known)",
+        help=f"uniform density [kg/m^3] (default {d.DEFAULT_DENSITY:g} when no mass is known)",
     )
     if contacts:
         p.add_argument(
@@ -72,9 +73,12 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
         p.add_argument(
             "--method",
             choices=("closed_form", "numeric"),
-            help="frictionless optimum: the theorem (default) or a numeric search",
+            help="frictionless optimum: the theorem (closed_form) or a numeric search "
+            f"(default {d.DEFAULT_METHOD})",
         )
-    p.add_argument("--gravity", type=float, metavar="G", help="gravity [m/s^2] (default 9.81)")
+    p.add_argument(
+        "--gravity", type=float, metavar="G", help=f"gravity [m/s^2] (default {d.DEFAULT_GRAVITY:g})"
+    )
     p.add_argument(
         "--mu",
         metavar="MU[,MU,...]",
@@ -85,13 +89,15 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
         "--margin",
         type=float,
         metavar="S",
-        help="friction safety factor S >= 1: every contact keeps |f_t| <= mu f_n / S (with --mu)",
+        help=f"friction safety factor S in [{d.MARGIN[0]:g}, {d.MARGIN[1]:g}]: every contact keeps "
+        f"|f_t| <= mu f_n / S (with --mu; default {d.DEFAULT_MARGIN:g})",
     )
     p.add_argument(
         "--min-normal",
         type=float,
         metavar="FN",
-        help="every contact pushes at least FN newtons: a squeeze (with --mu)",
+        help=f"every contact pushes at least FN newtons: a squeeze (with --mu; default "
+        f"{d.DEFAULT_MIN_NORMAL_WEIGHTS:g} M g, at most {d.MIN_NORMAL_WEIGHTS[1]:g} M g)",
     )
     p.add_argument(
         "--torque-limits",
@@ -103,7 +109,8 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
     p.add_argument(
         "--hand",
         metavar="NAME|none",
-        help="hand to realize the grasp, e.g. allegro_right (default none; see 'handpose hands')",
+        help=f"hand to realize the grasp, e.g. allegro_right (default {d.DEFAULT_HAND}; see "
+        "'handpose hands')",
     )
     p.add_argument("--title", help="a name for the scene")
 
@@ -124,6 +131,7 @@ def _add_outputs(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     """Return the CLI's argument parser."""
     from . import __version__
+    from . import inputs as d
 
     parser = _Parser(
         prog="handpose",
@@ -160,15 +168,20 @@ def build_parser() -> argparse.ArgumentParser:
         "hand can hold; the best first.",
     )
     _add_inputs(planner, contacts=False)
-    planner.add_argument("--top", type=int, default=None, metavar="K", help="grasps to return (default 5)")
+    planner.add_argument(
+        "--top", type=int, default=None, metavar="K", help=f"grasps to return (default {d.DEFAULT_TOP})"
+    )
     planner.add_argument(
         "--candidates",
         type=int,
         default=None,
         metavar="N",
-        help="contact sets to sample (default 400, 1000 with a hand)",
+        help=f"contact sets to sample, at most {d.CANDIDATES[1]} (default {d.DEFAULT_CANDIDATES}, "
+        f"{d.HAND_CANDIDATES} with a hand)",
     )
-    planner.add_argument("--seed", type=int, default=0, metavar="N", help="the sampler's seed (default 0)")
+    planner.add_argument(
+        "--seed", type=int, default=None, metavar="N", help=f"the sampler's seed (default {d.DEFAULT_SEED})"
+    )
     planner.add_argument(
         "--check", action="store_true", help="simulate the top grasps in MuJoCo; drop those that fall"
     )
@@ -191,16 +204,39 @@ def build_parser() -> argparse.ArgumentParser:
     batch_mass = batch.add_mutually_exclusive_group()
     batch_mass.add_argument("--mass", type=float, metavar="KG", help="every object's mass [kg]")
     batch_mass.add_argument("--density", type=float, metavar="KG_M3", help="every object's density [kg/m^3]")
-    batch.add_argument("--hand", metavar="NAME|none", help="hand to realize the grasps (default none)")
-    batch.add_argument("--mu", metavar="MU", help="friction coefficient (default 0.5)")
-    batch.add_argument("--margin", type=float, metavar="S", help="friction safety factor (default 2)")
-    batch.add_argument("--min-normal", type=float, metavar="FN", help="squeeze [N] (default M g)")
-    batch.add_argument("--gravity", type=float, metavar="G", help="gravity [m/s^2] (default 9.81)")
-    batch.add_argument("--top", type=int, default=None, metavar="K", help="grasps per object (default 5)")
     batch.add_argument(
-        "--candidates", type=int, default=None, metavar="N", help="contact sets per object (default 400)"
+        "--hand", metavar="NAME|none", help=f"hand to realize the grasps (default {d.DEFAULT_HAND})"
     )
-    batch.add_argument("--seed", type=int, default=0, metavar="N", help="the run's seed (default 0)")
+    batch.add_argument("--mu", metavar="MU", help=f"friction coefficient (default {d.DEFAULT_MU:g})")
+    batch.add_argument(
+        "--margin", type=float, metavar="S", help=f"friction safety factor (default {d.DEFAULT_MARGIN:g})"
+    )
+    batch.add_argument(
+        "--min-normal",
+        type=float,
+        metavar="FN",
+        help=f"squeeze [N] (default {d.DEFAULT_MIN_NORMAL_WEIGHTS:g} M g)",
+    )
+    batch.add_argument(
+        "--gravity", type=float, metavar="G", help=f"gravity [m/s^2] (default {d.DEFAULT_GRAVITY:g})"
+    )
+    batch.add_argument(
+        "--top", type=int, default=None, metavar="K", help=f"grasps per object (default {d.DEFAULT_TOP})"
+    )
+    batch.add_argument(
+        "--candidates",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"contact sets per object (default {d.DEFAULT_CANDIDATES}, {d.HAND_CANDIDATES} with a hand)",
+    )
+    batch.add_argument(
+        "--seed",
+        type=int,
+        default=d.DEFAULT_SEED,
+        metavar="N",
+        help=f"the run's seed (default {d.DEFAULT_SEED})",
+    )
     batch.add_argument("--check", action="store_true", help="simulate each object's grasps in MuJoCo")
     batch.add_argument(
         "--workers",
@@ -216,7 +252,11 @@ def build_parser() -> argparse.ArgumentParser:
     again.add_argument("--resume", action="store_true", help="skip objects already done (the default)")
     again.add_argument("--force", action="store_true", help="recompute every object")
     batch.add_argument(
-        "--timeout", type=float, default=None, metavar="SECONDS", help="per object (default 600)"
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help=f"per object (default {d.DEFAULT_TIMEOUT:g})",
     )
     batch.add_argument("--quiet", action="store_true", help="print no progress and summary")
 
@@ -306,7 +346,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from ._io import write_atomic
-    from .planner import DEFAULT_TOP, plan
+    from .planner import plan
     from .report import plan_json, plan_summary
 
     args.plot = None
@@ -316,7 +356,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     progress = _progress_bar() if sys.stderr.isatty() and not args.quiet else None
     result = plan(
         _scene_from_args(args),
-        top=DEFAULT_TOP if args.top is None else args.top,
+        top=args.top,  # None: the plan's defaults (inputs.py), as the Python API
         candidates=args.candidates,
         seed=args.seed,
         check=args.check,
@@ -334,6 +374,12 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         else:
             export_plan_html(result, args.html)
             extra.append(f"page      {args.html} (top {len(result.grasps)} grasps)")
+    elif args.html:  # a page of no grasp shows nothing: say so rather than leave the user guessing
+        where = "stdout" if args.html == "-" else f"'{args.html}'"
+        from .exceptions import HandposeWarning
+
+        text = f"no page written to {where}: the plan holds no grasp to show"
+        warnings.warn(text, HandposeWarning, stacklevel=1)
     return _finish(args, lambda: plan_json(result), lambda: plan_summary(result), extra, result)
 
 

@@ -54,7 +54,7 @@ from . import _socp
 from ._util import mu_text, readonly, require_finite
 from .exceptions import NumericalError
 from .grasp import Grasp, internal_force_basis
-from .inputs import DEFAULT_GRAVITY, check_angles, check_gravity, check_mu, number
+from .inputs import DEFAULT_GRAVITY, check_angles, check_gravity, check_mu, margins
 from .posture import PostureResult, angles_of, closed_form_direction, direction_from_angles, rotation_to_world
 from .tolerances import tol
 
@@ -70,8 +70,6 @@ STARTS = 8  # local minima of the sweep refined, at most
 PRUNE = 1.25  # a local minimum of the sweep this many times the best refined value is not refined
 MM_ITERATIONS = 60
 EXTRAPOLATIONS = 6  # doublings of a refinement step tried along itself
-MARGIN_RANGE = (1.0, 100.0)  # friction safety factor S
-MIN_NORMAL_WEIGHTS = 1000.0  # largest squeeze, in object weights
 
 
 @dataclass(frozen=True)
@@ -149,16 +147,6 @@ class ForceBatch:
     cost: np.ma.MaskedArray
 
 
-def check_margin(value: Any) -> float:
-    """Return a friction safety factor S in [1, 100]."""
-    return number("margin", value, MARGIN_RANGE)
-
-
-def check_min_normal(value: Any, weight: float) -> float:
-    """Return a minimum normal force [N] in [0, 1000 Mg]."""
-    return number("min_normal", value, (0.0, MIN_NORMAL_WEIGHTS * weight), "N")
-
-
 @dataclass(frozen=True)
 class _Rows:
     """Constraint rows ``s = Su u + Sy y + s0`` in a product of cones ``dims``."""
@@ -180,8 +168,10 @@ class FrictionModel:
         grasp: the grasp.
         mu: friction coefficient, one value or one per contact (below ``tol.mu_zero``: 0).
         g: gravity magnitude [m/s^2].
-        margin: friction safety factor S >= 1: every contact keeps ``|f_t| <= mu f_n / S``.
-        min_normal: every contact pushes at least this much [N].
+        margin: friction safety factor S >= 1: every contact keeps ``|f_t| <= mu f_n / S``;
+            None: ``inputs.DEFAULT_MARGIN``, as the pipeline (1 is the plain Coulomb model).
+        min_normal: every contact pushes at least this much [N]; None:
+            ``inputs.DEFAULT_MIN_NORMAL_WEIGHTS`` x M g, as the pipeline (0: no squeeze).
         torques: the joint torques of a hand holding the object, as a linear map
             (:class:`handpose.torques.TorqueMap`): every joint then stays within its limit.
             The hand is rigid with the object, so the map holds at every posture.
@@ -193,8 +183,8 @@ class FrictionModel:
         mu: Any,
         g: float = DEFAULT_GRAVITY,
         *,
-        margin: float = 1.0,
-        min_normal: float = 0.0,
+        margin: float | None = None,
+        min_normal: float | None = None,
         torques: TorqueMap | None = None,
     ):
         self.grasp = grasp
@@ -202,9 +192,8 @@ class FrictionModel:
         n = grasp.n
         self.n = n
         self.mu = check_mu(mu, n)
-        self.margin = check_margin(margin)
         self.Mg = grasp.weight(self.g)
-        self.min_normal = check_min_normal(min_normal, self.Mg)
+        self.margin, self.min_normal = margins(margin, min_normal, self.Mg)
         self.fn = self.min_normal / self.Mg  # the squeeze in units of Mg
         self.torques = torques
         self.mu_plan = self.mu / self.margin  # the cones the forces are planned in
@@ -870,14 +859,18 @@ def _infeasible_reason(model: FrictionModel, margin: float) -> str:
             "no gravity direction can be held: contacts with mu = 0 transmit only normal forces, "
             "and those cannot balance both the weight and its torque here"
         )
+    frictionless = not np.any(model.mu_plan > 0)
     planned = ""
-    if model.margin > 1 or model.fn > 0:
+    if (model.margin > 1 and not frictionless) or model.fn > 0:
         planned = f" planned with margin {model.margin:g} and min_normal {model.min_normal:g} N"
-    return (
+    what = "pull" if frictionless else "pull or slip"
+    text = (
         f"no gravity direction can be held with mu = {mu_text(model.mu)}{planned}: at every posture some "
-        f"contact would have to pull or slip (best friction-cone margin {margin:.3g} x Mg, it must "
-        "be positive); more friction, a smaller margin or other contacts are needed"
+        f"contact would have to {what} (best friction-cone margin {margin:.3g} x Mg, it must be positive)"
     )
+    if frictionless:  # a frictionless question is a fair one: the answer is information, not advice
+        return text + "; frictionless contacts push only along their normals"
+    return text + "; more friction, a smaller margin or other contacts are needed"
 
 
 def friction_result(
@@ -886,8 +879,8 @@ def friction_result(
     g: float = DEFAULT_GRAVITY,
     posture: tuple[float, float] | None = None,
     *,
-    margin: float = 1.0,
-    min_normal: float = 0.0,
+    margin: float | None = None,
+    min_normal: float | None = None,
     torques: TorqueMap | None = None,
     starts: np.ndarray | None = None,
 ) -> PostureResult:
@@ -898,8 +891,8 @@ def friction_result(
         mu: friction coefficient (one, or one per contact).
         g: gravity [m/s^2].
         posture: the paper's (phi, theta) [rad] to evaluate at, or None to optimize.
-        margin: friction safety factor S >= 1.
-        min_normal: smallest normal force of every contact [N].
+        margin: friction safety factor S >= 1, or None for the default (as :class:`FrictionModel`).
+        min_normal: smallest normal force of every contact [N], or None for the default.
         torques: a hand's joint torques as a linear map, to keep within their limits.
         starts: (k, 3) extra push directions for the search to try.
 

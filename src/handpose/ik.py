@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ._lsq import Level, prioritized_step
-from ._util import require_finite
+from ._util import distinct, require_finite
 from .clearance import MARGIN, Clearance, ClearanceRows, PlacedObject, measure
 from .contacts import ContactSet
 from .grasp import skew
@@ -543,7 +543,12 @@ def _reason(att: _Attempt) -> str:
     """Why the best attempt is not valid, in words a person can act on."""
     c = att.check
     if (c.errors >= tol.ik_position).any():
-        return f"the fingertips cannot reach the contacts (largest error {c.errors.max() * 1000:.1f} mm)"
+        k = int(np.argmax(c.errors))
+        error, limit = distinct(float(c.errors[k]) * 1000, tol.ik_position * 1000)
+        return (
+            f"the fingertips cannot reach the contacts: the {GRASP_FINGERS[k]} tip stays {error} mm from "
+            f"contact {att.order[k] + 1}, more than the {limit} mm allowed"
+        )
     if not c.pad_ok.all():
         k = int(np.argmax(c.pad_angles))
         return f"contact {att.order[k] + 1} cannot be touched with a fingertip pad"

@@ -11,29 +11,51 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from .exceptions import InputError
 from .tolerances import tol
 
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+
+# numpy is imported inside the functions that need it: the CLI's help reads the defaults here
+
+# ---- defaults: every entry point (CLI, solve, plan, batch, the model classes) reads these ----
 DEFAULT_GRAVITY = 9.81  # [m/s^2]
 DEFAULT_DENSITY = 1000.0  # [kg/m^3] water; used when neither mass nor density is known
-# what the pipeline plans friction grasps with (the model classes default to plain Coulomb):
+DEFAULT_HAND = "none"  # point fingers
+DEFAULT_METHOD = "closed_form"  # the frictionless optimum: the theorem
+DEFAULT_TORQUE_LIMITS = True  # with a hand and friction, the posture search keeps the torques in
+# the friction coefficient where one is needed and none is given: plan ranks grasps with it,
+# and the physics check simulates a frictionless (paper's) solution with it
+DEFAULT_MU = 0.5
+# the margins friction grasps are planned with, by the pipeline and the model classes alike:
 # a friction safety factor S = 2 and a squeeze of one object weight per finger. The smallest
 # round values with which every shipped grasp held in all nine simulated cases, in the
 # Allegro hand and with point fingers (bench/bench_check.py; README "Margins").
 DEFAULT_MARGIN = 2.0
 DEFAULT_MIN_NORMAL_WEIGHTS = 1.0  # [Mg] per contact
+DEFAULT_TOP = 5  # grasps a plan returns
+DEFAULT_CANDIDATES = 400  # contact sets a plan samples without a hand ...
+HAND_CANDIDATES = 1000  # ... and with one (its IK decides what is kept: more are needed)
+DEFAULT_SEED = 0
+DEFAULT_TIMEOUT = 600.0  # [s] per object of a batch: generous (a plan takes seconds)
 
-# accepted ranges, SI units (the README's "Accepted values" table)
+# ---- accepted ranges, SI units (the README's "Accepted values" table) ----
 MASS = (1e-6, 1e6)  # [kg]: a milligram to a thousand tonnes
 DENSITY = (0.1, 1e5)  # [kg/m^3]: aerogel to heavier than osmium
 GRAVITY = (1e-3, 1e3)  # [m/s^2]
 SIZE = (1e-4, 1e3)  # [m]: object size (largest extent) after scaling
 MU = (0.0, 10.0)  # friction coefficient; below tol.mu_zero a contact is frictionless
 CONTACTS = (3, 64)  # number of contacts
+MARGIN = (1.0, 100.0)  # friction safety factor S
+MIN_NORMAL_WEIGHTS = (0.0, 1000.0)  # [Mg] the squeeze FN, in object weights
+# a plan's candidate contact sets: about 30 ms and 30 kB of screening each, so 1e5 is an hour
+# (the screen runs in chunks: memory does not grow with the count beyond the ranked list)
+CANDIDATES = (1, 100_000)
+TOP = (1, 1000)  # grasps a plan returns
+SEED = (0, 2**63 - 1)
 
 
 def _float(name: str, value: Any) -> float:
@@ -91,6 +113,74 @@ def check_scale(value: Any) -> float:
     return positive("scale", value)
 
 
+def check_margin(value: Any) -> float:
+    """Return a friction safety factor S within :data:`MARGIN`."""
+    return number("margin", value, MARGIN)
+
+
+def _min_normal_range(weight: float | None) -> str:
+    lo, hi = MIN_NORMAL_WEIGHTS
+    text = f"[{lo:g}, {hi:g} M g] N"
+    if weight is not None:
+        text += f" (M g = {weight:.6g} N here: [{lo * weight:.6g}, {hi * weight:.6g}] N)"
+    return text
+
+
+def check_min_normal(value: Any, weight: float | None = None) -> float:
+    """Return a squeeze FN [N] within :data:`MIN_NORMAL_WEIGHTS` object weights.
+
+    Args:
+        value: the smallest normal force of every contact [N].
+        weight: the object's weight M g [N], or None before the object is known (then only
+            the lower bound can be checked; the message names the same range).
+
+    Raises:
+        InputError: not a finite number, or outside the range.
+    """
+    v = _float("min_normal", value)
+    lo, hi = MIN_NORMAL_WEIGHTS
+    top = math.inf if weight is None else hi * weight
+    if not math.isfinite(v) or not lo * (weight or 0.0) <= v <= top:
+        raise InputError(f"min_normal must be in {_min_normal_range(weight)}, got {value!r}")
+    return v
+
+
+def margins(margin: Any, min_normal: Any, weight: float) -> tuple[float, float]:
+    """(S, FN [N]) a friction grasp is planned with: the given ones, else the defaults, checked.
+
+    The default squeeze is relative to the weight, ``DEFAULT_MIN_NORMAL_WEIGHTS * M g``, so
+    that a heavy and a light object are held alike.
+
+    Args:
+        margin: the friction safety factor S, or None for :data:`DEFAULT_MARGIN`.
+        min_normal: the squeeze [N], or None for :data:`DEFAULT_MIN_NORMAL_WEIGHTS` x M g.
+        weight: the object's weight M g [N].
+    """
+    S = check_margin(DEFAULT_MARGIN if margin is None else margin)
+    FN = check_min_normal(DEFAULT_MIN_NORMAL_WEIGHTS * weight if min_normal is None else min_normal, weight)
+    return S, FN
+
+
+def whole(name: str, value: Any, bounds: tuple[int, int]) -> int:
+    """Return ``value`` as an int within ``bounds`` (both included); booleans are refused."""
+    import numpy as np
+
+    lo, hi = bounds
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+        raise InputError(f"{name} must be a whole number in [{lo}, {hi}], got {value!r}")
+    return int(value)
+
+
+def default_candidates(hand: Any) -> int:
+    """The candidate count a plan samples when none is given: more with a hand."""
+    return DEFAULT_CANDIDATES if hand in (None, "none") else HAND_CANDIDATES
+
+
+def check_plan_counts(top: Any, candidates: Any, seed: Any) -> tuple[int, int, int]:
+    """(top, candidates, seed) of a plan, each within its range (:data:`TOP`, ...)."""
+    return whole("top", top, TOP), whole("candidates", candidates, CANDIDATES), whole("seed", seed, SEED)
+
+
 @dataclass(frozen=True)
 class MassRule:
     """How an object's mass is decided: a mass, else a density, else the default density.
@@ -129,6 +219,8 @@ def parse_mu(value: Any) -> float | tuple[float, ...]:
     Raises:
         InputError: not numbers, or outside :data:`MU`.
     """
+    import numpy as np
+
     if isinstance(value, str):
         parts = [p for p in value.replace(" ", ",").split(",") if p]
         if not parts:
@@ -151,6 +243,8 @@ def check_mu(value: Any, n: int) -> np.ndarray:
     Raises:
         InputError: malformed, out of range, or a list of the wrong length.
     """
+    import numpy as np
+
     parsed = parse_mu(value)
     arr = np.atleast_1d(np.asarray(parsed, dtype=float))
     if arr.size == 1:
@@ -166,6 +260,8 @@ def parse_points(value: Any, what: str = "contacts") -> np.ndarray:
     Raises:
         InputError: malformed, boolean or non-finite values.
     """
+    import numpy as np
+
     if isinstance(value, str):
         rows = [r for r in value.replace("\n", ";").split(";") if r.strip()]
         if not rows:
@@ -195,6 +291,8 @@ def parse_points(value: Any, what: str = "contacts") -> np.ndarray:
 
 
 def _holds_bool(value: Any) -> bool:
+    import numpy as np
+
     if isinstance(value, (bool, np.bool_)):
         return True
     if isinstance(value, np.ndarray):

@@ -347,7 +347,8 @@ def _build(
         )
     elif not solid.convex:
         warnings.warn(
-            f"mesh '{label}' is not convex (its convex hull is {solid.hull_ratio:.3g} x its volume): "
+            f"mesh '{label}' is not convex (its convex hull's volume is {(solid.hull_ratio - 1) * 100:.3g} % "
+            "larger than its own): "
             "the fingers touch the hull; the mass properties are the mesh's own",
             HandposeWarning,
             stacklevel=3,

@@ -18,7 +18,7 @@ import numpy as np
 from .contacts import ContactSet, project_contacts
 from .exceptions import ContactError, HandposeWarning, InputError
 from .grasp import Grasp, build_grasp
-from .inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS, check_gravity, number
+from .inputs import DEFAULT_MU, check_gravity, check_margin, check_min_normal, margins
 from .objects import RigidObject, load_object
 from .posture import PostureResult, evaluate_posture, optimal_posture
 from .scene import Scene
@@ -213,12 +213,10 @@ def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
 
 def _check_margins(scene: Scene) -> None:
     """Refuse bad margins early; warn when they cannot apply (no friction model)."""
-    from .friction import check_margin
-
     if scene.margin is not None:
         check_margin(scene.margin)
     if scene.min_normal is not None:
-        number("min_normal", scene.min_normal, (0.0, math.inf), "N")
+        check_min_normal(scene.min_normal)  # the upper bound, M g times a factor, once loaded
     if scene.mu is None and (scene.margin is not None or scene.min_normal is not None):
         warnings.warn(
             "margin and min_normal plan friction grasps (--mu); the paper's push-or-pull model has no "
@@ -231,12 +229,9 @@ def _check_margins(scene: Scene) -> None:
 def planning_margins(scene: Scene, weight: float) -> tuple[float, float]:
     """(S, FN [N]) a friction grasp is planned with: the scene's, else the defaults.
 
-    The default squeeze is relative to the weight, ``DEFAULT_MIN_NORMAL_WEIGHTS * M g``, so
-    that a heavy and a light object are held alike (the check's pushes are 0.3 M g).
+    The rule is :func:`handpose.inputs.margins`, which the model classes apply too.
     """
-    margin = DEFAULT_MARGIN if scene.margin is None else scene.margin
-    min_normal = DEFAULT_MIN_NORMAL_WEIGHTS * weight if scene.min_normal is None else scene.min_normal
-    return margin, min_normal
+    return margins(scene.margin, scene.min_normal, weight)
 
 
 def _hand_spec(name: str | None) -> str | None:
@@ -249,7 +244,6 @@ def _hand_spec(name: str | None) -> str | None:
     return name
 
 
-CHECK_MU = 0.5  # friction simulated for a frictionless (paper's) solution, which has none
 POINT_FINGER_RADIUS = 0.012  # [m] point fingers without a hand: the Allegro's tip size
 
 
@@ -283,7 +277,8 @@ def simulation_input(sol: Solution) -> Any:
             torque_limit=dict(spec.torque_limits),
             torques=None if hand.torques is None else dict(hand.torques),
         )
-    mu = np.asarray(post.friction.mu) if post.friction is not None else np.full(n, CHECK_MU)
+    # a frictionless (paper's) solution has no mu: it is simulated with the default one
+    mu = np.asarray(post.friction.mu) if post.friction is not None else np.full(n, DEFAULT_MU)
     return SimGrasp(
         hull_vertices=np.asarray(sol.object.hull.vertices),
         hull_faces=np.asarray(sol.object.hull.faces),

@@ -40,14 +40,21 @@ from typing import Any
 
 import numpy as np
 
+from ._util import mu_text
 from .exceptions import InputError
+from .inputs import (
+    DEFAULT_CANDIDATES,
+    DEFAULT_MU,
+    DEFAULT_SEED,
+    DEFAULT_TOP,
+    check_plan_counts,
+    default_candidates,
+)
 from .objects import RigidObject
 from .scene import Scene
+from .tolerances import tol
 
-DEFAULT_TOP = 5
-DEFAULT_CANDIDATES = 400  # without a hand; with one (IK is the costly test), HAND_CANDIDATES
-HAND_CANDIDATES = 1000
-DEFAULT_MU = 0.5  # the plan ranks by the friction optimum: a coefficient is needed
+__all__ = ["DEFAULT_CANDIDATES", "DEFAULT_TOP", "default_candidates"]  # re-exported from inputs.py
 COARSE_DIRECTIONS = 64  # postures of the screen
 RANDOM_SHARE = 0.3  # fully random triples among the first samples ...
 CLUSTER_SHARE = 0.2  # ... three fingers on one side (resting on them) ...; the rest oppose
@@ -63,6 +70,9 @@ REACH_SAMPLES = 4000  # finger configurations sampled to find a hand's reach
 REACH_PERCENTILES = (2.0, 98.0)  # of the opposing configurations' apertures and spacings
 SPACING_SLACK = 0.002  # [m] index and middle tips stay this much farther apart than touching
 PROGRESS_EVERY = 0.25  # [s] between progress reports
+# candidates per batched screen: memory is bounded by it, not by the candidate count (the
+# default counts fit in one chunk, as one batch)
+SCREEN_CHUNK = 1024
 
 
 @dataclass(frozen=True)
@@ -141,26 +151,30 @@ class Plan:
     Attributes:
         scene: the request (its contacts are not used).
         object: the object.
-        settings: hand, mu, margin, min_normal, top, candidates, seed (as used).
+        settings: hand, mu, margin, min_normal, top, candidates (asked for), seed (as used).
         stages: how many candidates each stage kept: ``sampled``, ``feasible`` (hold at
             some screened posture), ``exact`` (optimized exactly), ``reachable`` (a valid
             hand configuration), ``torque_ok`` (within the torque limits), ``checked`` and
-            ``held`` (the physics check).
+            ``held`` (the physics check). ``reachable`` and ``torque_ok`` are None without a
+            hand: nothing was evaluated.
         grasps: the kept grasps, best (least cost) first, each a complete solution.
         reason: why no grasp survived, or None.
         timings: seconds per stage.
         screened: every screened contact set (n, 3, 3) (on the hull) with its screened
             cost (n,) [N^2] (inf: holds at no screened posture), for benchmarks and tools.
+        notes: what the plan did otherwise than asked, in words (fewer candidates sampled
+            than asked for, and why).
     """
 
     scene: Scene
     object: RigidObject
     settings: dict[str, Any]
-    stages: dict[str, int]
+    stages: dict[str, int | None]
     grasps: tuple[Any, ...]
     reason: str | None = None
     timings: dict[str, float] = field(default_factory=dict, compare=False)
     screened: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
+    notes: tuple[str, ...] = ()
 
     @property
     def realized(self) -> bool:
@@ -226,7 +240,7 @@ class _Sampled:
     points: list[np.ndarray] = field(default_factory=list)
     too_small: int = 0
     too_large: int = 0
-    widths: list[float] = field(default_factory=list)
+    widths: list[np.ndarray] = field(default_factory=list)  # of every opposed sample [m]
 
 
 def _opposed(
@@ -250,8 +264,8 @@ def _opposed(
         lo, hi = 0.0, math.inf
         spacing = rng.uniform(*POINT_SPACING, size=k) * size
     t = _tangent(nq, rng)
+    out.widths.append(width)
     for i in range(k):
-        out.widths.append(float(width[i]))
         if width[i] < lo:
             out.too_small += 1
             continue
@@ -295,43 +309,35 @@ def _local(best: list[np.ndarray], k: int, rng: np.random.Generator, step: float
 
 
 def _size_reason(obj: RigidObject, reach: Reach, sampled: _Sampled, hand: str) -> str:
-    """Why no sampled contact set fits the hand, naming the sizes."""
+    """Why no sampled contact set fits the hand, naming the sizes measured."""
     lo, hi = reach.width
-    widths = np.array(sampled.widths) if sampled.widths else np.array([obj.size])
+    widths = np.concatenate(sampled.widths) if sampled.widths else np.array([obj.size])
+    fit = int(np.count_nonzero((widths >= lo) & (widths <= hi)))
+    measured = (
+        f"where the thumb would oppose the fingers it is {np.median(widths) * 1000:.3g} mm across "
+        f"(the median of {len(widths)} sampled thumb positions; {fit} of them fit)"
+    )
     if sampled.too_small >= sampled.too_large:
         return (
-            f"the object is too small for hand '{hand}': {np.max(widths) * 1000:.3g} mm across at most where "
-            f"the thumb opposes the fingers, and they close to no less than {lo * 1000:.3g} mm between "
-            f"the pads (object {obj.size * 1000:.3g} mm in size)"
+            f"the object is too small for hand '{hand}': {measured}, and the fingers close to no less than "
+            f"{lo * 1000:.3g} mm between the pads (object {obj.size * 1000:.3g} mm in size)"
         )
     return (
-        f"the object is too large for hand '{hand}': {np.min(widths) * 1000:.3g} mm across at least where "
-        f"the thumb opposes the fingers, and they open to no more than {hi * 1000:.3g} mm between the "
-        f"pads (object {obj.size * 1000:.3g} mm in size)"
+        f"the object is too large for hand '{hand}': {measured}, and the fingers open to no more than "
+        f"{hi * 1000:.3g} mm between the pads (object {obj.size * 1000:.3g} mm in size)"
     )
 
 
-def default_candidates(hand: Any) -> int:
-    """The default candidate count: more with a hand, whose IK decides what is kept."""
-    return DEFAULT_CANDIDATES if hand in (None, "none") else HAND_CANDIDATES
-
-
 def _check_counts(top: Any, candidates: Any, seed: Any) -> tuple[int, int, int]:
-    def whole(name: str, value: Any, lo: int) -> int:
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise InputError(f"{name} must be a whole number, got {value!r}")
-        if value < lo:
-            raise InputError(f"{name} must be at least {lo}, got {value}")
-        return int(value)
-
-    return whole("top", top, 1), whole("candidates", candidates, 1), whole("seed", seed, 0)
+    """(top, candidates, seed) checked: :func:`handpose.inputs.check_plan_counts`."""
+    return check_plan_counts(top, candidates, seed)
 
 
 def plan(
     scene: Scene,
-    top: int = DEFAULT_TOP,
+    top: int | None = None,
     candidates: int | None = None,
-    seed: int = 0,
+    seed: int | None = None,
     *,
     check: bool = False,
     progress: Callable[[str, int, int], None] | None = None,
@@ -339,12 +345,12 @@ def plan(
     """Find the best grasps of the scene's object: contacts, posture and hand configuration.
 
     Args:
-        scene: the object, hand, friction (mu, default 0.5), margins and gravity; its
-            contacts and posture are not used.
-        top: how many grasps to return at most.
-        candidates: contact sets to sample (the local refinement's included); default
-            ``DEFAULT_CANDIDATES``, or ``HAND_CANDIDATES`` with a hand.
-        seed: the sampler's seed (same seed, same plan).
+        scene: the object, hand, friction (mu, default ``inputs.DEFAULT_MU``), margins and
+            gravity; its contacts and posture are not used.
+        top: how many grasps to return at most (None: ``inputs.DEFAULT_TOP``).
+        candidates: contact sets to sample (the local refinement's included); None:
+            ``inputs.default_candidates(hand)``.
+        seed: the sampler's seed (same seed, same plan); None: ``inputs.DEFAULT_SEED``.
         check: simulate each returned grasp in MuJoCo and drop those that do not hold.
         progress: called as ``progress(stage, done, total)`` while it runs.
 
@@ -361,9 +367,11 @@ def plan(
     from .pipeline import check as run_check
     from .pipeline import check_scene, planning_margins, solve_object
 
-    if candidates is None:
-        candidates = default_candidates(scene.hand)
-    top, candidates, seed = _check_counts(top, candidates, seed)
+    top, candidates, seed = check_plan_counts(
+        DEFAULT_TOP if top is None else top,
+        default_candidates(scene.hand) if candidates is None else candidates,
+        DEFAULT_SEED if seed is None else seed,
+    )
     if scene.object is None:
         raise InputError("no object given: pass --object NAME|PATH or set 'object' in the scene")
     scene = dataclasses.replace(
@@ -386,7 +394,11 @@ def plan(
         "candidates": candidates,
         "seed": seed,
     }
-    stages = dict.fromkeys(("sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"), 0)
+    stages: dict[str, int | None] = dict.fromkeys(
+        ("sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"), 0
+    )
+    counts: dict[str, int] = dict.fromkeys(("sampled", "exact", "checked", "held"), 0)
+    notes: list[str] = []
     reporter = _Progress(progress)
     rng = np.random.default_rng(seed)
     surface = _Surface(obj)
@@ -408,30 +420,46 @@ def plan(
         attempts += 1
     points = sampled.points[:first]
     timings["sample"] = time.perf_counter() - t
+    if len(points) < first and reach is not None:
+        notes.append(
+            f"{first - len(points)} of the first {first} candidates were not drawn: the fingers' span "
+            f"({reach.width[0] * 1000:.3g} to {reach.width[1] * 1000:.3g} mm) fits too few of the thumb "
+            f"positions tried ({sampled.too_small} too narrow, {sampled.too_large} too wide)"
+        )
     if not points:
         reason = _size_reason(obj, reach, sampled, settings["hand"]) if reach is not None else "no candidate"
-        return Plan(scene, obj, settings, stages, (), reason, timings)
+        if hand is None:
+            stages["reachable"] = stages["torque_ok"] = None
+        return Plan(scene, obj, settings, stages, (), reason, timings, notes=tuple(notes))
 
     # 2. screen (and 3. refine around the best)
     t = time.perf_counter()
     U = fibonacci_sphere(COARSE_DIRECTIONS)
-    pool: list[Any] = []  # (screened cost, order, grasp, friction model)
+    pool: list[Any] = []  # (screened cost, order, sampled points (3, 3), contacts on the hull (3, 3))
 
     def screen(batch: list[np.ndarray]) -> None:
-        models, grasps = [], []
-        for p in batch:
-            grasp = _grasp(obj, p, build_grasp)
-            if grasp is None:
+        """Screen in chunks: a chunk's grasps and models are dropped once its costs are known."""
+        for start in range(0, len(batch), SCREEN_CHUNK):
+            chunk = batch[start : start + SCREEN_CHUNK]
+            models, kept = [], []
+            for p in chunk:
+                grasp = _grasp(obj, p, build_grasp)
+                if grasp is None:
+                    continue
+                kept.append((p, np.asarray(grasp.contacts.positions)))
+                models.append(FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal))
+                reporter("screen", len(pool) + len(models), candidates)
+            counts["sampled"] += len(chunk)
+            if not models:
                 continue
-            grasps.append(grasp)
-            models.append(FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal))
-            reporter("screen", len(pool) + len(grasps), candidates)
-        stages["sampled"] += len(batch)
-        if not models:
-            return
-        costs, _ = least_costs(models, U)
-        for cost, grasp, model in zip(costs, grasps, models):
-            pool.append((float(cost), len(pool), grasp, model))
+            costs, _ = least_costs(models, U)
+            for cost, (p, positions) in zip(costs, kept):
+                pool.append((float(cost), len(pool), p, positions))
+
+    def model_of(k: int) -> Any:
+        """The friction model of pool entry k, built again (the same input gives the same model)."""
+        grasp = _grasp(obj, pool[k][2], build_grasp)
+        return FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal)
 
     exact: list[tuple[float, int]] = []  # (exact cost, index into pool)
     state = {"best": math.inf, "t_exact": 0.0}
@@ -440,7 +468,7 @@ def plan(
 
     def realize(k: int) -> Any:
         if k not in solved:
-            positions = np.array(pool[k][2].contacts.positions)
+            positions = np.array(pool[k][3])
             solved[k] = solve_object(obj, dataclasses.replace(scene, contacts=positions))
         return solved[k]
 
@@ -451,10 +479,10 @@ def plan(
             if cost > EXACT_WITHIN * state["best"] or budget <= 0:
                 break
             budget -= 1
-            stages["exact"] += 1
-            reporter("exact", stages["exact"], first_budget)
+            counts["exact"] += 1
+            reporter("exact", counts["exact"], first_budget)
             if hand is None:
-                found = optimize_posture(pool[k][3])
+                found = optimize_posture(model_of(k))
                 value = float(found.cost) if found.feasible else math.inf
             else:  # with a hand what counts is what it holds: the whole pipeline, IK included
                 sol = realize(k)
@@ -469,7 +497,7 @@ def plan(
         out = []
         for _, k in sorted(exact)[: 2 * LOCAL_SEEDS]:
             if hand is None or realize(k).realized:
-                out.append(np.asarray(pool[k][2].contacts.positions))
+                out.append(np.asarray(pool[k][3]))
             if len(out) == LOCAL_SEEDS:
                 break
         return out
@@ -484,12 +512,26 @@ def plan(
             (candidates - len(points)) % len(rounds)
         )
         best = seeds()
+        if not best and per_round > 0:
+            unspent = candidates - counts["sampled"]
+            why = (
+                "no candidate holds the object at any screened posture"
+                if not any(math.isfinite(c[0]) for c in pool)
+                else f"the hand '{hand}' holds none of the {counts['exact']} optimized exactly"
+                if hand is not None
+                else f"none of the {counts['exact']} optimized exactly holds"
+            )
+            notes.append(
+                f"{unspent} of the {candidates} candidates were not sampled: they refine around the best "
+                f"grasps, and {why}"
+            )
         if not best or per_round <= 0:
             break
         first_new = len(pool)
         screen(_local(best, per_round, rng, step * obj.size))
         optimize(first_new, max(MIN_EXACT // 4, int(LOCAL_EXACT * candidates)))
     stages["feasible"] = sum(1 for c, _, _, _ in pool if math.isfinite(c))
+    stages["sampled"], stages["exact"] = counts["sampled"], counts["exact"]
     exact.sort()
     timings["exact"] = state["t_exact"]
     timings["screen"] = time.perf_counter() - t - state["t_exact"]
@@ -505,8 +547,8 @@ def plan(
         if sol.realized:
             grasps.append(sol)
     timings["realize"] = time.perf_counter() - t
-    if hand is None:
-        stages["reachable"] = stages["torque_ok"] = len(grasps)
+    if hand is None:  # nothing reaches or has torques: not evaluated
+        stages["reachable"] = stages["torque_ok"] = None
     else:  # every candidate the pipeline solved with the hand
         hands = [sol.hand for sol in solved.values() if sol.hand is not None]
         stages["reachable"] = sum(h.ok for h in hands)
@@ -517,11 +559,12 @@ def plan(
         for i, sol in enumerate(grasps):
             done = run_check(sol)
             reporter("check", i + 1, len(grasps))
-            stages["checked"] += 1
+            counts["checked"] += 1
             if done.realized:
-                stages["held"] += 1
+                counts["held"] += 1
                 checked.append(done)
         grasps = checked
+        stages["checked"], stages["held"] = counts["checked"], counts["held"]
         timings["check"] = time.perf_counter() - t
     grasps.sort(key=lambda s: (s.posture.cost, _key(s)))
     reason = None
@@ -530,13 +573,13 @@ def plan(
         if reach is not None and misfits > len(sampled.points):  # most opposed samples did not fit
             reason = _size_reason(obj, reach, sampled, settings["hand"])
         else:
-            reason = _no_grasp_reason(stages, hand, check)
+            reason = _no_grasp_reason(stages, settings, hand, check)
     reporter.close()
     screened = (
-        np.array([np.asarray(c[2].contacts.positions) for c in pool]).reshape(-1, 3, 3),
+        np.array([c[3] for c in pool]).reshape(-1, 3, 3),
         np.array([c[0] for c in pool]),
     )
-    return Plan(scene, obj, settings, stages, tuple(grasps), reason, timings, screened)
+    return Plan(scene, obj, settings, stages, tuple(grasps), reason, timings, screened, tuple(notes))
 
 
 def _key(sol: Any) -> tuple[float, ...]:
@@ -559,12 +602,17 @@ def _grasp(obj: RigidObject, points: np.ndarray, build_grasp: Any) -> Any:
         return None
 
 
-def _no_grasp_reason(stages: dict[str, int], hand: str | None, check: bool) -> str:
+def _no_grasp_reason(stages: dict[str, Any], settings: dict[str, Any], hand: str | None, check: bool) -> str:
     if stages["feasible"] == 0:
-        return (
-            f"none of the {stages['sampled']} candidate contact sets can hold the object at any posture "
-            "with this friction and these margins: try a larger mu or a smaller margin"
+        mu = np.atleast_1d(np.asarray(settings["mu"], dtype=float))
+        asked = f"mu {mu_text(mu)}, margin {settings['margin']:g} and squeeze {settings['min_normal']:.4g} N"
+        text = (
+            f"none of the {stages['sampled']} candidate contact sets holds the object at any of the "
+            f"{COARSE_DIRECTIONS} screened postures with {asked}"
         )
+        if not np.any(mu >= tol.mu_zero):  # a frictionless question is a fair one: say what it means
+            return text + ": frictionless contacts push only along their normals"
+        return text + ": a larger mu or a smaller margin would widen the friction cones"
     if hand is not None and stages["reachable"] == 0:
         return f"the hand '{hand}' reaches none of the {stages['exact']} best contact sets"
     if hand is not None and stages["torque_ok"] == 0:

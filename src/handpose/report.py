@@ -150,6 +150,7 @@ def plan_dict(plan: Plan) -> dict[str, Any]:
         "object": object_dict(plan.object),
         "settings": {k: (list(v) if isinstance(v, tuple) else v) for k, v in plan.settings.items()},
         "stages": dict(plan.stages),
+        "notes": list(plan.notes),
         "grasps": grasps,
         "realized": plan.realized,
         "reason": plan.reason,
@@ -174,11 +175,13 @@ def plan_summary(plan: Plan) -> str:
         f"mu {mu_text(st['mu'])}, margin {st['margin']:g}, squeeze {st['min_normal']:.3g} N"
     )
     s = plan.stages
+    asked = "" if s["sampled"] == st["candidates"] else f" of {st['candidates']} asked for"
     lines.append(
-        f"stages    sampled {s['sampled']}, feasible {s['feasible']}, exact {s['exact']}, "
-        f"reachable {s['reachable']}, torque ok {s['torque_ok']}"
+        f"stages    sampled {s['sampled']}{asked}, feasible {s['feasible']}, exact {s['exact']}"
+        + (f", reachable {s['reachable']}, torque ok {s['torque_ok']}" if s["reachable"] is not None else "")
         + (f", checked {s['checked']}, held {s['held']}" if s["checked"] else "")
     )
+    lines.extend(f"note      {note}" for note in plan.notes)
     if plan.grasps:
         lines.append(
             "rank   V [N^2]   phi [deg] theta [deg]  fingers on contacts 1-3         usage  hand   check"

@@ -25,7 +25,15 @@ import numpy as np
 
 from ._io import read_toml
 from .exceptions import InputError
-from .inputs import DEFAULT_GRAVITY, parse_mu, parse_points, parse_posture
+from .inputs import (
+    DEFAULT_GRAVITY,
+    DEFAULT_HAND,
+    DEFAULT_METHOD,
+    DEFAULT_TORQUE_LIMITS,
+    parse_mu,
+    parse_points,
+    parse_posture,
+)
 from .objects import MESH_SUFFIXES
 
 
@@ -46,9 +54,9 @@ class Scene:
         mu: friction coefficient (a float or one per contact), or None for the paper's
             frictionless model.
         margin: friction safety factor S >= 1 of the friction model (``|f_t| <= mu f_n / S``),
-            or None for the default (2).
+            or None for the default (``inputs.DEFAULT_MARGIN``).
         min_normal: smallest normal force of every contact in the friction model [N], or
-            None for the default (one object weight, M g).
+            None for the default (``inputs.DEFAULT_MIN_NORMAL_WEIGHTS`` object weights).
         torque_limits: with a hand and friction, keep the joint torques within the hand's
             limits in the posture search (on by default).
         method: ``"closed_form"`` or ``"numeric"`` (frictionless model).
@@ -62,12 +70,12 @@ class Scene:
     contacts: np.ndarray | None = None
     posture: tuple[float, float] | None = None
     gravity: float = DEFAULT_GRAVITY
-    hand: str = "none"
+    hand: str = DEFAULT_HAND
     mu: float | tuple[float, ...] | None = None
     margin: float | None = None
     min_normal: float | None = None
-    torque_limits: bool = True
-    method: str = "closed_form"
+    torque_limits: bool = DEFAULT_TORQUE_LIMITS
+    method: str = DEFAULT_METHOD
     title: str | None = None
 
     def override(self, **changes: Any) -> Scene:
