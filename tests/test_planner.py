@@ -212,3 +212,88 @@ def test_plan_summary_is_a_ranked_table(egg_plan):
     assert len(rows) == len(egg_plan.grasps)
     assert "thumb" in rows[0] and "ok" in rows[0]
     assert math.isclose(float(rows[0].split()[1]), egg_plan.grasps[0].posture.cost, rel_tol=1e-3)
+
+
+def test_the_too_large_reason_names_the_objects_width_in_its_scaled_size(tmp_path):
+    """A 1 m cube at --scale 0.5 is 500 mm across where the thumb opposes the fingers, not 0.4 mm.
+
+    The smallest sampled width is a ray grazing an edge; the width the reason names is the
+    median over the sampled thumb positions, with how many of them fit.
+    """
+    import re
+
+    path = tmp_path / "cube.stl"
+    trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(path)
+    result = plan(Scene(object=str(path), scale=0.5, mass=1.0, hand="allegro_right"), candidates=60)
+    assert not result.grasps and "too large" in result.reason
+    width = float(re.search(r"it is ([\d.]+) mm across \(the median of \d+ sampled", result.reason).group(1))
+    assert 450 <= width <= 710  # face to face 500 mm, up to the diagonal of a face
+    assert re.search(r"\d+ of them fit\), and the fingers open to no more than [\d.]+ mm", result.reason)
+    assert "object 500 mm in size" in result.reason
+
+
+def test_the_screen_runs_in_chunks_with_the_answer_of_one_batch(monkeypatch, box_plan):
+    """Screened SCREEN_CHUNK candidates at a time (memory bounded by the chunk), the plan is unchanged."""
+    import handpose.friction as friction
+    import handpose.planner as planner
+    from handpose.report import plan_json
+
+    sizes = []
+    real = friction.least_costs
+
+    def spy(models, U):
+        sizes.append(len(models))
+        return real(models, U)
+
+    monkeypatch.setattr(planner, "SCREEN_CHUNK", 16)
+    monkeypatch.setattr(friction, "least_costs", spy)
+    chunked = plan(Scene(object="box"), top=4, candidates=200)
+    assert sizes and max(sizes) <= 16 and len(sizes) >= 200 // 16
+    assert plan_json(chunked) == plan_json(box_plan)
+    # a batch's interior-point steps are shared: screened costs agree to rounding, the verdicts exactly
+    np.testing.assert_allclose(chunked.screened[1], box_plan.screened[1], rtol=1e-9)
+    np.testing.assert_array_equal(chunked.screened[0], box_plan.screened[0])
+
+
+def test_without_a_hand_the_hand_stages_are_not_evaluated(box_plan, tmp_path):
+    """reachable and torque_ok are null without a hand (not the count returned), and not printed."""
+    from handpose.report import plan_dict, plan_summary
+
+    doc = plan_dict(box_plan)
+    assert doc["stages"]["reachable"] is None and doc["stages"]["torque_ok"] is None
+    assert "reachable" not in plan_summary(box_plan) and "torque ok" not in plan_summary(box_plan)
+
+
+def test_a_frictionless_plan_says_what_it_sampled_and_why_fewer(tmp_path):
+    """mu 0: 280 of 400 sampled, the note says the rest refine around grasps that hold and none did.
+
+    The reason states what was measured (candidates, screened postures, mu, margin, squeeze)
+    and gives no advice to the frictionless question; --html says that no page was written.
+    """
+    page = tmp_path / "p.html"
+    r = run_cli("plan", "--object", "box", "--mu", "0", "--json", "-", "--html", str(page))
+    assert r.returncode == 3, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["settings"]["candidates"] == 400 and doc["stages"]["sampled"] == 280
+    assert doc["notes"] == [
+        "120 of the 400 candidates were not sampled: the rest refine around the best grasps, and no "
+        "candidate holds the object at any screened posture"
+    ]
+    assert "none of the 280 candidate contact sets holds the object at any of the 64 screened postures " \
+        "with mu 0, margin 2 and squeeze 2.943 N" in doc["reason"]
+    assert "larger mu" not in doc["reason"] and "frictionless contacts push only" in doc["reason"]
+    assert not page.exists() and f"warning: no page written to '{page}'" in r.stderr
+    text = run_cli("plan", "--object", "box", "--mu", "0").stdout
+    assert "sampled 280 of 400 asked for" in text and "note      120 of the 400" in text
+
+
+def test_with_a_hand_fewer_samples_are_explained(tmp_path):
+    """Asked for 1000 with a hand and sampled fewer: the plan says how many and why."""
+    path = tmp_path / "cube.stl"
+    trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(path)
+    result = plan(Scene(object=str(path), scale=0.5, mass=1.0, hand="allegro_right"))
+    assert result.settings["candidates"] == 1000 and result.stages["sampled"] < 1000
+    (note,) = result.notes
+    assert note.startswith(f"{1000 - result.stages['sampled']} of the 1000 candidates were not sampled: ")
+    assert "fingers' span" in note and "were not drawn" in note  # the first samples: too few fit
+    assert "the rest refine around the best grasps, and the hand 'allegro_right' holds none" in note

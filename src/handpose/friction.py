@@ -860,9 +860,9 @@ def _infeasible_reason(model: FrictionModel, margin: float) -> str:
             "and those cannot balance both the weight and its torque here"
         )
     frictionless = not np.any(model.mu_plan > 0)
-    planned = ""
-    if (model.margin > 1 and not frictionless) or model.fn > 0:
-        planned = f" planned with margin {model.margin:g} and min_normal {model.min_normal:g} N"
+    asked = [f"margin {model.margin:g}"] if model.margin > 1 and not frictionless else []
+    asked += [f"min_normal {model.min_normal:g} N"] if model.fn > 0 else []
+    planned = f" planned with {' and '.join(asked)}" if asked else ""
     what = "pull" if frictionless else "pull or slip"
     text = (
         f"no gravity direction can be held with mu = {mu_text(model.mu)}{planned}: at every posture some "

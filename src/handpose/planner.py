@@ -399,6 +399,7 @@ def plan(
     )
     counts: dict[str, int] = dict.fromkeys(("sampled", "exact", "checked", "held"), 0)
     notes: list[str] = []
+    shortfall: list[str] = []  # why fewer candidates than asked for were sampled
     reporter = _Progress(progress)
     rng = np.random.default_rng(seed)
     surface = _Surface(obj)
@@ -421,15 +422,16 @@ def plan(
     points = sampled.points[:first]
     timings["sample"] = time.perf_counter() - t
     if len(points) < first and reach is not None:
-        notes.append(
-            f"{first - len(points)} of the first {first} candidates were not drawn: the fingers' span "
-            f"({reach.width[0] * 1000:.3g} to {reach.width[1] * 1000:.3g} mm) fits too few of the thumb "
-            f"positions tried ({sampled.too_small} too narrow, {sampled.too_large} too wide)"
+        shortfall.append(
+            f"the fingers' span ({reach.width[0] * 1000:.3g} to {reach.width[1] * 1000:.3g} mm) fits too few "
+            f"of the thumb positions tried ({sampled.too_small} too narrow, {sampled.too_large} too wide), so "
+            f"{first - len(points)} of the first {first} were not drawn"
         )
     if not points:
         reason = _size_reason(obj, reach, sampled, settings["hand"]) if reach is not None else "no candidate"
         if hand is None:
             stages["reachable"] = stages["torque_ok"] = None
+        notes.append(f"none of the {candidates} candidates was sampled: " + "; ".join(shortfall or [reason]))
         return Plan(scene, obj, settings, stages, (), reason, timings, notes=tuple(notes))
 
     # 2. screen (and 3. refine around the best)
@@ -513,7 +515,6 @@ def plan(
         )
         best = seeds()
         if not best and per_round > 0:
-            unspent = candidates - counts["sampled"]
             why = (
                 "no candidate holds the object at any screened posture"
                 if not any(math.isfinite(c[0]) for c in pool)
@@ -521,10 +522,7 @@ def plan(
                 if hand is not None
                 else f"none of the {counts['exact']} optimized exactly holds"
             )
-            notes.append(
-                f"{unspent} of the {candidates} candidates were not sampled: they refine around the best "
-                f"grasps, and {why}"
-            )
+            shortfall.append(f"the rest refine around the best grasps, and {why}")
         if not best or per_round <= 0:
             break
         first_new = len(pool)
@@ -532,6 +530,11 @@ def plan(
         optimize(first_new, max(MIN_EXACT // 4, int(LOCAL_EXACT * candidates)))
     stages["feasible"] = sum(1 for c, _, _, _ in pool if math.isfinite(c))
     stages["sampled"], stages["exact"] = counts["sampled"], counts["exact"]
+    if counts["sampled"] < candidates:
+        notes.append(
+            f"{candidates - counts['sampled']} of the {candidates} candidates were not sampled: "
+            + "; ".join(shortfall or ["the sampler found no more"])
+        )
     exact.sort()
     timings["exact"] = state["t_exact"]
     timings["screen"] = time.perf_counter() - t - state["t_exact"]

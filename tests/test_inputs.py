@@ -1,0 +1,121 @@
+"""The rules module: every default and range lives once, and every entry point reads it."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import handpose
+from handpose import inputs
+from handpose.batch import Settings
+from handpose.exceptions import InputError
+from handpose.report import plan_json, to_json
+from handpose.scene import Scene
+
+from .conftest import run_cli
+
+
+def _numbers(text: str) -> dict:
+    """A JSON document without what names the run rather than its answer."""
+    doc = json.loads(text)
+    doc.pop("handpose_version", None)
+    return doc
+
+
+@pytest.mark.parametrize("hand", ["none", "allegro_right"])
+def test_batch_settings_plan_what_plan_plans(hand):
+    """batch.Settings defaults to plan()'s counts and gravity: 1000 candidates with a hand, not 400."""
+    settings = Settings(hand=hand)
+    assert settings.candidates == inputs.default_candidates(hand)
+    assert settings.candidates == (inputs.HAND_CANDIDATES if hand != "none" else inputs.DEFAULT_CANDIDATES)
+    assert (settings.top, settings.seed, settings.gravity) == (
+        inputs.DEFAULT_TOP,
+        inputs.DEFAULT_SEED,
+        inputs.DEFAULT_GRAVITY,
+    )
+    assert Settings(hand=hand, candidates=7).candidates == 7  # asked for, given
+
+
+def test_one_name_for_the_default_friction_coefficient():
+    """The plan's mu and the one a frictionless solution is simulated with are one default."""
+    import handpose.pipeline as pipeline
+    import handpose.planner as planner
+
+    assert not hasattr(pipeline, "CHECK_MU")
+    assert planner.DEFAULT_MU is inputs.DEFAULT_MU
+
+
+@pytest.mark.parametrize("value", [-1.0, 5000.0])
+def test_min_normal_range_is_stated_the_same_way_before_and_after_loading(value):
+    """Below 0 (checked before the object loads) and above 1000 M g (after): one range, one wording."""
+    r = run_cli("solve", "--object", "box", "--mu", "0.5", "--min-normal", str(value), "--quiet")
+    assert r.returncode == 2, r.stderr
+    assert "min_normal must be in [0, 1000 M g] N" in r.stderr
+    if value > 0:  # the object's weight is known: the range in newtons too
+        assert "M g = 2.943 N here: [0, 2943] N" in r.stderr
+
+
+def test_candidates_are_bounded_before_any_work():
+    """10 million candidates would need some 300 GB: refused at once, naming the range."""
+    with pytest.raises(InputError, match=r"candidates must be a whole number in \[1, 100000\]"):
+        handpose.plan(Scene(object="box"), candidates=10_000_000)
+    r = run_cli("plan", "--object", "box", "--candidates", "10000000", timeout=60)
+    assert r.returncode == 2 and "[1, 100000]" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("hand", [None, "allegro_right"])
+def test_solve_gives_the_clis_answer(hand):
+    """handpose.solve and `handpose solve` give the same JSON for the same request (friction defaults)."""
+    args = ["solve", "--object", "box", "--mu", "0.5", "--json", "-"]
+    scene = Scene(object="box", mu=0.5)
+    if hand is not None:
+        args += ["--hand", hand]
+        scene = Scene(object="box", mu=0.5, hand=hand)
+    r = run_cli(*args)
+    assert r.returncode in (0, 3), r.stderr
+    assert _numbers(r.stdout) == _numbers(to_json(handpose.solve(scene)))
+
+
+@pytest.mark.parametrize(
+    "scene, flags",
+    [
+        (Scene(object="box", mu=0.0), ["--object", "box", "--mu", "0"]),  # every count by default
+        (Scene(object="egg"), ["--object", "egg", "--candidates", "60"]),
+        (Scene(object="bottle", hand="allegro_right"), ["--object", "bottle", "--hand", "allegro_right",
+                                                        "--candidates", "40"]),
+    ],
+    ids=["defaults", "point-fingers", "hand"],
+)
+def test_plan_gives_the_clis_answer(scene, flags):
+    """handpose.plan and `handpose plan` give the same JSON (same defaults of top, seed, counts, mu)."""
+    candidates = int(flags[flags.index("--candidates") + 1]) if "--candidates" in flags else None
+    r = run_cli("plan", *flags, "--json", "-", timeout=300)
+    assert r.returncode in (0, 3), r.stderr
+    api = _numbers(plan_json(handpose.plan(scene, candidates=candidates)))
+    assert _numbers(r.stdout) == api
+    assert api["settings"]["top"] == inputs.DEFAULT_TOP and api["settings"]["seed"] == inputs.DEFAULT_SEED
+    if candidates is None:
+        assert api["settings"]["candidates"] == inputs.default_candidates(scene.hand)
+
+
+def test_whole_numbers_refuse_booleans_floats_and_out_of_range():
+    """Counts are whole numbers within their range; True is not 1."""
+    assert inputs.whole("top", 3, inputs.TOP) == 3
+    for bad in (True, 2.0, "3", 0, inputs.TOP[1] + 1):
+        with pytest.raises(InputError, match=r"top must be a whole number in \[1, 1000\]"):
+            inputs.whole("top", bad, inputs.TOP)
+
+
+def test_margins_default_and_check_in_one_rule():
+    """None takes the default (S, FN = k M g); given values are checked against the same ranges."""
+    weight = 2.0
+    assert inputs.margins(None, None, weight) == (
+        inputs.DEFAULT_MARGIN,
+        inputs.DEFAULT_MIN_NORMAL_WEIGHTS * weight,
+    )
+    assert inputs.margins(1.0, 0.0, weight) == (1.0, 0.0)
+    with pytest.raises(InputError, match=r"margin must be in \[1, 100\]"):
+        inputs.margins(0.5, None, weight)
+    with pytest.raises(InputError, match=r"\[0, 1000 M g\] N \(M g = 2 N here: \[0, 2000\] N\)"):
+        inputs.margins(None, 2000.1, weight)
