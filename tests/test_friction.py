@@ -463,3 +463,16 @@ def test_batch_verdicts_match_clarabel_with_little_friction_and_margins():
             inside = bool(_socp.in_cones(h[None], model.rows.dims)[0])
             status, _, _, _ = program.solve(h)
             assert batch.feasible[k] == (inside or status == _socp.OPTIMAL)
+
+
+def test_a_frictionless_question_gets_information_not_advice():
+    """mu = 0 is a fair question: the reason says what was measured, and advises no larger mu."""
+    from handpose.pipeline import solve
+    from handpose.scene import Scene
+
+    sol = solve(Scene(object="box", mu=0.0))
+    assert not sol.realized
+    assert "with mu = 0 planned with min_normal 2.943 N" in sol.reason  # a margin does nothing at mu 0
+    assert "would have to pull (best friction-cone margin" in sol.reason
+    assert "frictionless contacts push only along their normals" in sol.reason
+    assert "more friction" not in sol.reason and "smaller margin" not in sol.reason

@@ -200,3 +200,20 @@ def test_random_grasps_success_floor():
             ok += 1
             assert max(f.error for f in res.fingertips) < 1e-4 and res.min_clearance >= 0
     assert ok / len(grasps) >= 0.95, f"{ok}/{len(grasps)}"
+
+
+def test_an_unreached_contact_names_its_error_beyond_the_limit():
+    """An error just over the limit prints with the digits that show it is over, and the limit."""
+    import re
+    from types import SimpleNamespace
+
+    from handpose.ik import _reason
+    from handpose.tolerances import tol
+
+    check = SimpleNamespace(errors=np.array([0.0, tol.ik_position * 1.0004, 0.0]))
+    text = _reason(SimpleNamespace(check=check, order=(2, 0, 1)))
+    stated = r"the index tip stays ([\d.]+) mm from contact 1, more than the ([\d.]+) mm allowed"
+    found = re.search(stated, text)
+    assert found, text
+    error, limit = float(found.group(1)), float(found.group(2))
+    assert error > limit == pytest.approx(tol.ik_position * 1000)

@@ -250,3 +250,27 @@ def test_object_arrays_are_read_only():
     for a in (obj.com, obj.inertia):
         with pytest.raises(ValueError):
             a[0] = 1.0
+
+
+def test_a_nearly_convex_mesh_states_how_much_larger_its_hull_is(tmp_path):
+    """A 10 cm box with a 1.2 mm dent: its hull is 0.4 % larger, not "1 x" its volume."""
+    import re
+
+    v = [[x, y, z] for x in (-0.05, 0.05) for y in (-0.05, 0.05) for z in (-0.05, 0.05)]
+    v.append([0.0, 0.0, 0.05 - 0.0012])  # the centre of the top face, pushed in
+    box = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    faces = [f for f in box.faces.tolist() if not all(box.vertices[i][2] > 0 for i in f)]
+    index = {tuple(np.round(p, 9)): i for i, p in enumerate(np.array(v))}
+    faces = [[index[tuple(np.round(box.vertices[i], 9))] for i in f] for f in faces]
+    top = [index[(x, y, 0.05)] for x, y in ((-0.05, -0.05), (0.05, -0.05), (0.05, 0.05), (-0.05, 0.05))]
+    faces += [[top[k], top[(k + 1) % 4], 8] for k in range(4)]
+    mesh = trimesh.Trimesh(v, faces, process=False)
+    trimesh.repair.fix_normals(mesh)
+    assert mesh.is_watertight and mesh.volume > 0
+    mesh.export(tmp_path / "dented.stl")
+    with pytest.warns(HandposeWarning, match="not convex") as caught:
+        load_object(tmp_path / "dented.stl", density=1000.0)
+    text = " ".join(str(w.message) for w in caught)
+    expected = (mesh.convex_hull.volume / mesh.volume - 1) * 100
+    stated = float(re.search(r"its convex hull's volume is ([\d.e+-]+) % larger than its own", text).group(1))
+    assert stated == pytest.approx(expected, rel=2e-3) and 0.3 < stated < 0.5

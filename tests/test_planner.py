@@ -268,10 +268,9 @@ def test_a_frictionless_plan_says_what_it_sampled_and_why_fewer(tmp_path):
     """mu 0: 280 of 400 sampled, the note says the rest refine around grasps that hold and none did.
 
     The reason states what was measured (candidates, screened postures, mu, margin, squeeze)
-    and gives no advice to the frictionless question; --html says that no page was written.
+    and gives no advice to the frictionless question.
     """
-    page = tmp_path / "p.html"
-    r = run_cli("plan", "--object", "box", "--mu", "0", "--json", "-", "--html", str(page))
+    r = run_cli("plan", "--object", "box", "--mu", "0", "--json", "-")
     assert r.returncode == 3, r.stderr
     doc = json.loads(r.stdout)
     assert doc["settings"]["candidates"] == 400 and doc["stages"]["sampled"] == 280
@@ -282,7 +281,6 @@ def test_a_frictionless_plan_says_what_it_sampled_and_why_fewer(tmp_path):
     assert "none of the 280 candidate contact sets holds the object at any of the 64 screened postures " \
         "with mu 0, margin 2 and squeeze 2.943 N" in doc["reason"]
     assert "larger mu" not in doc["reason"] and "frictionless contacts push only" in doc["reason"]
-    assert not page.exists() and f"warning: no page written to '{page}'" in r.stderr
     text = run_cli("plan", "--object", "box", "--mu", "0").stdout
     assert "sampled 280 of 400 asked for" in text and "note      120 of the 400" in text
 
@@ -297,3 +295,11 @@ def test_with_a_hand_fewer_samples_are_explained(tmp_path):
     assert note.startswith(f"{1000 - result.stages['sampled']} of the 1000 candidates were not sampled: ")
     assert "fingers' span" in note and "were not drawn" in note  # the first samples: too few fit
     assert "the rest refine around the best grasps, and the hand 'allegro_right' holds none" in note
+
+
+def test_a_plan_with_no_grasp_says_that_it_wrote_no_page(tmp_path):
+    """Exit 3 with --html: a warning says the page was not written (there is no grasp to show)."""
+    page = tmp_path / "p.html"
+    r = run_cli("plan", "--object", "box", "--mu", "0", "--html", str(page))
+    assert r.returncode == 3 and not page.exists()
+    assert f"warning: no page written to '{page}': the plan holds no grasp to show" in r.stderr
