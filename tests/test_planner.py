@@ -303,3 +303,18 @@ def test_a_plan_with_no_grasp_says_that_it_wrote_no_page(tmp_path):
     r = run_cli("plan", "--object", "box", "--mu", "0", "--html", str(page))
     assert r.returncode == 3 and not page.exists()
     assert f"warning: no page written to '{page}': the plan holds no grasp to show" in r.stderr
+
+
+def test_the_sampler_casts_rays_in_blocks_with_the_answer_of_one(monkeypatch):
+    """Ray exits in blocks of EXIT_BLOCK ray-facet pairs (memory bounded) equal the one-block answer."""
+    import handpose.planner as planner
+    from handpose.objects import load_object
+
+    surface = planner._Surface(load_object("egg"))
+    rng = np.random.default_rng(3)
+    p, n = surface.sample(rng, 500)
+    whole = surface.exit(p, -n)
+    monkeypatch.setattr(planner, "EXIT_BLOCK", 7 * len(surface.normals))  # 7 rays a block
+    blocked = surface.exit(p, -n)
+    np.testing.assert_allclose(blocked[0], whole[0], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(blocked[1], whole[1])

@@ -51,8 +51,9 @@ MU = (0.0, 10.0)  # friction coefficient; below tol.mu_zero a contact is frictio
 CONTACTS = (3, 64)  # number of contacts
 MARGIN = (1.0, 100.0)  # friction safety factor S
 MIN_NORMAL_WEIGHTS = (0.0, 1000.0)  # [Mg] the squeeze FN, in object weights
-# a plan's candidate contact sets: about 30 ms and 30 kB of screening each, so 1e5 is an hour
-# (the screen runs in chunks: memory does not grow with the count beyond the ranked list)
+# a plan's candidate contact sets: about 30 ms each, so 1e5 is about an hour. The screen runs in
+# chunks, so memory hardly grows with the count (a peak of 78, 89, 92 MB for 400, 1600, 6400
+# candidates in chunks of 128; 10 million unchunked needed 7.4 GiB and died)
 CANDIDATES = (1, 100_000)
 TOP = (1, 1000)  # grasps a plan returns
 SEED = (0, 2**63 - 1)

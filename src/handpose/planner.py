@@ -73,6 +73,7 @@ PROGRESS_EVERY = 0.25  # [s] between progress reports
 # candidates per batched screen: memory is bounded by it, not by the candidate count (the
 # default counts fit in one chunk, as one batch)
 SCREEN_CHUNK = 1024
+EXIT_BLOCK = 1 << 21  # ray-facet pairs per block of the sampler's ray casting (16 MB per array)
 
 
 @dataclass(frozen=True)
@@ -211,13 +212,22 @@ class _Surface:
         return p, self.normals[f]
 
     def exit(self, p: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(exit points, their facets' normals) of rays p + t d (d unit) leaving the hull."""
-        rate = d @ self.normals.T  # (k, F)
-        room = self.offsets[None] - p @ self.normals.T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(rate > 1e-12, room / rate, np.inf)
-        j = np.argmin(t, axis=1)
-        tj = t[np.arange(len(p)), j]
+        """(exit points, their facets' normals) of rays p + t d (d unit) leaving the hull.
+
+        Rays go in blocks of at most ``EXIT_BLOCK`` ray-facet pairs: memory is bounded by it,
+        not by the number of rays (each ray's answer does not depend on the block).
+        """
+        rows = max(1, EXIT_BLOCK // len(self.normals))
+        j = np.empty(len(p), dtype=np.int64)
+        tj = np.empty(len(p))
+        for start in range(0, len(p), rows):
+            block = slice(start, start + rows)
+            rate = d[block] @ self.normals.T  # (rows, F)
+            room = self.offsets[None] - p[block] @ self.normals.T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.where(rate > 1e-12, room / rate, np.inf)
+            j[block] = np.argmin(t, axis=1)
+            tj[block] = t[np.arange(len(t)), j[block]]
         return p + tj[:, None] * d, self.normals[j]
 
 
