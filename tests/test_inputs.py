@@ -119,3 +119,36 @@ def test_margins_default_and_check_in_one_rule():
         inputs.margins(0.5, None, weight)
     with pytest.raises(InputError, match=r"\[0, 1000 M g\] N \(M g = 2 N here: \[0, 2000\] N\)"):
         inputs.margins(None, 2000.1, weight)
+
+
+def test_every_friction_entry_point_reads_the_margins_from_the_rules_module(monkeypatch):
+    """Change the default margins in inputs.py: FrictionModel, friction_result and solve all follow."""
+    from handpose.contacts import project_contacts
+    from handpose.friction import FrictionModel, friction_result
+    from handpose.grasp import build_grasp
+    from handpose.objects import load_object
+
+    monkeypatch.setattr(inputs, "DEFAULT_MARGIN", 3.0)
+    monkeypatch.setattr(inputs, "DEFAULT_MIN_NORMAL_WEIGHTS", 0.5)
+    obj = load_object("box")
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    weight = obj.mass * inputs.DEFAULT_GRAVITY
+    model = FrictionModel(grasp, 0.5)
+    assert (model.margin, model.min_normal) == (3.0, 0.5 * weight)
+    fr = friction_result(grasp, 0.5).friction
+    assert (fr.margin, fr.min_normal) == (3.0, 0.5 * weight)
+    fr = handpose.solve(Scene(object="box", mu=0.5)).posture.friction
+    assert (fr.margin, fr.min_normal) == (3.0, 0.5 * weight)
+
+
+def test_the_cli_help_states_the_rules_modules_defaults(monkeypatch, capsys):
+    """The help's defaults are read from inputs.py, not written again."""
+    from handpose import cli
+
+    monkeypatch.setattr(inputs, "DEFAULT_TOP", 7)
+    monkeypatch.setattr(inputs, "HAND_CANDIDATES", 1234)
+    monkeypatch.setattr(inputs, "DEFAULT_MARGIN", 2.5)
+    with pytest.raises(SystemExit):
+        cli.main(["plan", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default 7)" in text and "1234 with a hand" in text and "default 2.5" in text
