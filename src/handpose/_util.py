@@ -1,12 +1,14 @@
-"""Small helpers shared by the modules: read-only arrays, the finiteness guard, mu as text."""
+"""Small helpers shared by the modules: read-only arrays, finiteness, mu as text, optional imports."""
 
 from __future__ import annotations
 
+import importlib
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 
-from .exceptions import NumericalError
+from .exceptions import InputError, NumericalError
 
 
 def readonly(a: Any) -> np.ndarray:
@@ -43,3 +45,23 @@ def mu_text(mu: Any) -> str:
     if np.all(values == values[0]):
         return f"{values[0]:g}"
     return "[" + ", ".join(f"{m:g}" for m in values) + "]"
+
+
+def require_module(name: str, what: str, extra: str | None) -> ModuleType:
+    """Import an optional module, or say in one line how to install it.
+
+    Args:
+        name: the module (``"dask.distributed"``).
+        what: what needs it, for the message (``"handpose batch"``).
+        extra: handpose's extra that installs it, or None for a plain dependency.
+
+    Raises:
+        InputError: the module cannot be imported; the message names
+            ``pip install 'handpose[extra]'`` (or the package itself).
+    """
+    try:
+        return importlib.import_module(name)
+    except ImportError as err:
+        top = name.split(".")[0]
+        hint = f"pip install 'handpose[{extra}]'" if extra else f"pip install {top}"
+        raise InputError(f"{what} needs {top}, which is not installed: {hint}") from err

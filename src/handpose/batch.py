@@ -1,21 +1,30 @@
 """Datasets: plan many objects on Dask, resumable, every result (and failure) a Parquet row.
 
 ``handpose batch INPUT --out RESULTS.parquet`` runs :func:`handpose.planner.plan` on every
-object of INPUT (a folder of meshes, or a CSV list) with dask.distributed: a LocalCluster of
-one worker process per core by default, or an existing cluster (``--scheduler``).
+object of INPUT (a folder of meshes, or a CSV list) with dask.distributed: one worker process
+per core by default, or an existing cluster (``--scheduler``).
 
-- **An object** is a row of the input: a mesh path with its scale, mass and density (the
-  same mesh at two scales is two objects). Its key is a hash of that identity, and its
-  plan's seed is derived from the run's seed and the key, so its result does not depend on
-  which worker ran it, or when.
+- **An object** is a mesh file (its resolved absolute path and the SHA-256 of its bytes)
+  with its scale, mass and density: the same mesh at two scales is two objects, two rows
+  naming one object are one. Its plan's seed is derived from the run's seed and the mesh's
+  content, scale and mass, so a result does not depend on which worker ran it, or when.
+- **A part's key** is a hash of the object and of every :class:`Settings` field that decides
+  a result (hand, mu, margins, torque limits, gravity, top, candidates, seed, check; a new
+  field is included by construction), so a result is never reused under other settings.
+  The settings are stored in every part's and the table's Parquet key-value metadata
+  (``handpose.settings``) and in ``RESULTS.parquet.parts/settings.json``; resuming into an
+  output planned with other settings stops with an :class:`InputError` naming them.
 - **Nothing lost**: each finished object is written at once, atomically, as its own Parquet
   part, ``RESULTS.parquet.parts/<key>.parquet``, by this process as results arrive (the
-  workers need no shared disk). A rerun skips objects whose part exists (``--force``
-  recomputes them); a worker that dies has its task rerun elsewhere by Dask. Killing the run
-  loses at most the objects in flight: at most ``2 x workers`` are submitted at a time, so
-  a folder of 100k objects never becomes a 100k-task graph.
-- **Failures are rows**: a mesh that does not load, an object with no grasp, a timeout: a
-  row with ``status`` and ``error``; the batch goes on.
+  workers need no shared disk). A rerun skips objects whose part exists and is valid
+  (``force`` replans all). At most ``2 x workers`` objects are in flight, so a folder of
+  100k objects never becomes a 100k-task graph.
+- **Deadlines hold**: each object is planned in a child process of its worker
+  (:mod:`handpose._isolate`), killed when ``timeout + TIMEOUT_GRACE`` passes, so a long
+  load, the hand's reach sampling or a MuJoCo check cannot overrun it.
+- **Failures are rows**: a mesh that does not load, a bad value in one CSV row, an object
+  with no grasp, a timeout: a row with ``status`` and ``error``; the batch goes on. A bad
+  run-wide value is an :class:`InputError` before any work.
 - The final table is assembled from the parts, in the input's order.
 """
 
@@ -28,21 +37,29 @@ import json
 import math
 import os
 import sys
+import threading
 import time
+import warnings
 from collections import Counter
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .exceptions import InputError
+from .exceptions import HandposeWarning, InputError, OutputError
+from .inputs import DEFAULT_DENSITY, DEFAULT_GRAVITY
 from .objects import MESH_SUFFIXES
 
 DEFAULT_TIMEOUT = 600.0  # [s] per object: generous (a plan takes seconds)
+TIMEOUT_GRACE = 0.25  # [s] a plan past its deadline has this long to stop itself before it is killed
 IN_FLIGHT_PER_WORKER = 2  # tasks submitted per worker at a time
 STATUSES = ("ok", "load_error", "input_error", "no_grasp", "timeout", "error")
+INPUT_COLUMNS = ("path", "scale", "mass", "density")  # of a CSV list
+META_SETTINGS = b"handpose.settings"  # Parquet key-value metadata: the run's settings (JSON)
+META_OBJECT = b"handpose.object"  # ... of a part: the object's identity and its status (JSON)
+MANIFEST = "settings.json"  # in the parts folder: the settings its parts were planned with
 
 
 @dataclass(frozen=True)
@@ -51,74 +68,231 @@ class Job:
 
     Attributes:
         object: the mesh path as given (CSV: as written; folder: relative to it).
-        path: the mesh file to read.
+        path: the mesh file, resolved and absolute.
+        sha256: hex digest of the file's bytes, or None when it cannot be read (the object
+            becomes a ``load_error`` row).
         scale: mesh units -> metres, or None for 1.
         mass: [kg] or None.
         density: [kg/m^3] or None.
-        key: hash of (object, scale, mass, density): the part's file name.
-        seed: the plan's seed, from the run's seed and the key.
+        line: the CSV line it came from (None for a folder), for messages.
     """
 
     object: str
     path: str
+    sha256: str | None
     scale: float | None
     mass: float | None
     density: float | None
-    key: str
-    seed: int
+    line: int | None = field(default=None, compare=False)
+
+    def identity(self) -> dict[str, Any]:
+        """What decides the object: the file (path and content), its scale and mass."""
+        return {
+            "path": self.path,
+            "sha256": self.sha256,
+            "scale": self.scale,
+            "mass": self.mass,
+            "density": self.density,
+        }
+
+
+def _not_result(default: Any) -> Any:
+    """A Settings field that does not decide a result (left out of the key)."""
+    return field(default=default, metadata={"result": False})
 
 
 @dataclass(frozen=True)
 class Settings:
-    """What every object of a batch is planned with (the plan options of the CLI)."""
+    """What every object of a batch is planned with (the plan options of the CLI).
+
+    Every field decides the results, and so is part of each object's key, unless it is
+    declared with ``metadata={"result": False}`` (only ``timeout``). None means the
+    planner's default; :meth:`checked` resolves it.
+
+    Attributes:
+        hand: hand name or ``"none"``.
+        mu: friction coefficient, one or one per contact (default 0.5).
+        margin: friction safety factor S (default 2).
+        min_normal: squeeze of every contact [N] (default None: one object weight, M g).
+        torque_limits: keep the joint torques within the hand's limits (with a hand).
+        gravity: [m/s^2].
+        top: grasps per object.
+        candidates: contact sets per object (default 400, 1000 with a hand).
+        seed: the run's seed; each object's seed derives from it.
+        check: simulate each object's grasps in MuJoCo.
+        timeout: per object [s]; a plan still running then becomes a ``timeout`` row.
+    """
 
     hand: str = "none"
-    mu: Any = None
+    mu: float | tuple[float, ...] | None = None
     margin: float | None = None
     min_normal: float | None = None
+    torque_limits: bool = True
+    gravity: float = DEFAULT_GRAVITY
     top: int = 5
-    candidates: int = 400
+    candidates: int | None = None
     seed: int = 0
     check: bool = False
-    gravity: float = 9.81
-    timeout: float = DEFAULT_TIMEOUT
+    timeout: float = _not_result(DEFAULT_TIMEOUT)
+
+    def checked(self) -> Settings:
+        """These settings with the defaults resolved, every value checked.
+
+        Raises:
+            InputError, UnknownName: a value out of its range, an unknown hand, or
+                ``check`` without MuJoCo installed.
+        """
+        from .friction import check_margin
+        from .inputs import DEFAULT_MARGIN, parse_mu, positive
+        from .pipeline import check_scene
+        from .planner import DEFAULT_MU, _check_counts, default_candidates
+        from .scene import Scene
+
+        hand = "none" if self.hand in (None, "none") else str(self.hand)
+        mu = parse_mu(DEFAULT_MU if self.mu is None else self.mu)
+        if isinstance(mu, tuple) and len(set(mu)) == 1:
+            mu = mu[0]
+        margin = check_margin(DEFAULT_MARGIN if self.margin is None else self.margin)
+        min_normal = None if self.min_normal is None else float(self.min_normal)
+        for name in ("torque_limits", "check"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        candidates = default_candidates(hand) if self.candidates is None else self.candidates
+        top, candidates, seed = _check_counts(self.top, candidates, self.seed)
+        resolved = dataclasses.replace(
+            self,
+            hand=hand,
+            mu=mu,
+            margin=margin,
+            min_normal=min_normal,
+            gravity=float(self.gravity),
+            top=top,
+            candidates=candidates,
+            seed=seed,
+            timeout=positive("timeout", self.timeout, "s"),
+        )
+        check_scene(Scene(**resolved.scene_fields()))
+        if resolved.check:
+            from .sim import _mujoco
+
+            _mujoco()
+        return resolved
+
+    def result_fields(self) -> dict[str, Any]:
+        """The fields that decide a result, JSON-ready (the key's part of the settings)."""
+        return {
+            f.name: _jsonable(getattr(self, f.name))
+            for f in dataclasses.fields(self)
+            if f.metadata.get("result", True)
+        }
+
+    def scene_fields(self) -> dict[str, Any]:
+        """The fields a :class:`handpose.scene.Scene` holds too (the rest go to ``plan``)."""
+        from .scene import Scene
+
+        names = {f.name for f in dataclasses.fields(Scene)}
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name in names}
 
 
-def _identity(obj: str, scale: Any, mass: Any, density: Any) -> str:
-    return json.dumps([obj, scale, mass, density])
+def _jsonable(value: Any) -> Any:
+    return list(value) if isinstance(value, tuple) else value
 
 
-def make_job(obj: str, path: str, scale: Any, mass: Any, density: Any, run_seed: int) -> Job:
-    """A job with its key and seed derived from the object's identity."""
-    ident = _identity(obj, scale, mass, density)
-    key = hashlib.sha256(ident.encode()).hexdigest()[:20]
-    seed = int.from_bytes(hashlib.sha256(f"{run_seed}:{ident}".encode()).digest()[:4], "little")
-    return Job(obj, path, scale, mass, density, key, seed)
+def _digest(value: Any) -> bytes:
+    return hashlib.sha256(json.dumps(value, sort_keys=True).encode()).digest()
 
 
-def _optional_float(text: str, column: str, line: int) -> float | None:
-    text = (text or "").strip()
+def part_key(job: Job, settings: Settings) -> str:
+    """The part's name: a hash of the object and of the settings that decide its result.
+
+    ``settings`` should be :meth:`Settings.checked` (defaults resolved), so that a default
+    written out and one left implicit give the same key.
+    """
+    return _digest({"object": job.identity(), "settings": settings.result_fields()}).hex()[:24]
+
+
+def object_seed(job: Job, settings: Settings) -> int:
+    """The object's plan seed: from the run's seed and the mesh's content, scale and mass.
+
+    Not from its path: the same mesh planned from another folder gives the same plan.
+    """
+    ident = [settings.seed, job.sha256 or job.path, job.scale, job.mass, job.density]
+    return int.from_bytes(_digest(ident)[:4], "little")
+
+
+def _file_sha256(path: Path) -> str | None:
+    """The file's SHA-256, or None when it is not a readable regular file (never read a pipe)."""
+    digest = hashlib.sha256()
+    if not path.is_file():
+        return None
+    try:
+        with open(path, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(chunk)
+    except OSError:
+        return None
+    return digest.hexdigest()
+
+
+def make_job(obj: str, path: str | os.PathLike[str], scale: Any, mass: Any, density: Any, line: int | None = None) -> Job:
+    """A job for the mesh at ``path`` (resolved, its bytes hashed)."""
+    full = Path(path).expanduser().resolve()
+    return Job(obj, str(full), _file_sha256(full), scale, mass, density, line)
+
+
+def _cell(text: str, column: str, where: str) -> float | None:
+    """A CSV cell's number, or None when empty.
+
+    Raises:
+        InputError: not a finite number, naming the line and column.
+    """
+    text = text.strip()
     if not text:
         return None
     try:
-        return float(text)
-    except ValueError as err:
-        raise InputError(f"line {line}: column '{column}' must be a number, got {text!r}") from err
+        value = float(text)
+    except ValueError:
+        value = math.nan
+        finite = False
+    else:
+        finite = math.isfinite(value)
+    if not finite:
+        raise InputError(f"{where}, column '{column}': {text!r} is not a finite number")
+    return value
+
+
+def _run_wide(scale: Any, mass: Any, density: Any) -> tuple[Any, Any, Any]:
+    """Check the flags that apply to every object (a bad one stops the run before any work)."""
+    from .inputs import check_density, check_mass, check_scale
+
+    if mass is not None and density is not None:
+        raise InputError("give either a mass or a density for every object, not both")
+    return (
+        None if scale is None else check_scale(scale),
+        None if mass is None else check_mass(mass),
+        None if density is None else check_density(density),
+    )
 
 
 def read_input(
-    source: str | os.PathLike[str], *, scale: Any = None, mass: Any = None, density: Any = None, seed: int = 0
+    source: str | os.PathLike[str], *, scale: Any = None, mass: Any = None, density: Any = None
 ) -> list[Job]:
     """The objects of a batch: every mesh below a folder (sorted), or the rows of a CSV.
 
-    The CSV has a header row with ``path`` (relative to the CSV's folder, or absolute) and
-    optional ``scale``, ``mass`` and ``density`` columns; an empty cell, or a missing
-    column, takes the flag's value.
+    The CSV (UTF-8, a byte-order mark allowed) has a header row with ``path`` (relative to
+    the CSV's folder, or absolute) and optional ``scale``, ``mass`` and ``density`` columns;
+    spaces around names and cells are ignored, and so are empty rows; an empty cell, or a
+    missing column, takes the flag's value. Rows naming the same object (same file, scale
+    and mass) are one object (a warning says which lines). A value out of range in one
+    row is left to that object's row (``input_error``); the flags' values are checked here.
 
     Raises:
-        InputError: INPUT is missing or unreadable, the CSV lacks ``path``, a value is not a
-            number, or there are no objects.
+        InputError: INPUT is missing or unreadable; a flag's value is out of range; the CSV
+            lacks ``path``, has an unknown or repeated column, a row with another number of
+            cells than the header, an empty path or a cell that is not a finite number
+            (naming the line and the column); or there are no objects.
     """
+    scale, mass, density = _run_wide(scale, mass, density)
     src = Path(source)
     if not src.exists():
         raise InputError(f"batch input not found: '{src}' (give a folder of meshes or a CSV list)")
@@ -128,53 +302,192 @@ def read_input(
             files = sorted(p for p in src.rglob("*") if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
         except OSError as err:
             raise InputError(f"cannot read the folder '{src}': {err.strerror}") from err
-        for p in files:
-            rel = str(p.relative_to(src))
-            jobs.append(make_job(rel, str(p), scale, mass, density, seed))
+        jobs = [make_job(p.relative_to(src).as_posix(), p, scale, mass, density) for p in files]
     else:
-        try:
-            with open(src, newline="", encoding="utf-8") as fh:
-                rows = list(csv.DictReader(fh))
-                header = rows[0].keys() if rows else []
-        except (OSError, UnicodeDecodeError, csv.Error) as err:
-            raise InputError(
-                f"cannot read the batch list '{src}': {getattr(err, 'strerror', None) or err}"
-            ) from err
-        if rows and "path" not in header:
-            raise InputError(f"the batch list '{src}' needs a header row with a 'path' column")
-        for line, row in enumerate(rows, 2):
-            given = (row.get("path") or "").strip()
-            if not given:
-                raise InputError(f"'{src}' line {line}: empty path")
-            full = Path(given) if os.path.isabs(given) else src.parent / given
-            s = _optional_float(row.get("scale", ""), "scale", line)
-            m = _optional_float(row.get("mass", ""), "mass", line)
-            d = _optional_float(row.get("density", ""), "density", line)
-            if m is None and d is None:
-                m, d = mass, density
-            jobs.append(make_job(given, str(full), scale if s is None else s, m, d, seed))
+        jobs = _read_csv(src, scale, mass, density)
     if not jobs:
         raise InputError(f"no objects in '{src}': a folder of {', '.join(MESH_SUFFIXES)} files or a CSV list")
+    return _unique_jobs(jobs, src)
+
+
+def _read_csv(src: Path, scale: Any, mass: Any, density: Any) -> list[Job]:
+    try:
+        with open(src, newline="", encoding="utf-8-sig") as fh:
+            reader, records, end = csv.reader(fh), [], 0
+            for row in reader:
+                records.append((end + 1, row))  # the line the record starts on
+                end = reader.line_num
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        raise InputError(f"cannot read the batch list '{src}': {getattr(err, 'strerror', None) or err}") from err
+    records = [(n, [c.strip() for c in row]) for n, row in records if any(c.strip() for c in row)]
+    if not records:
+        return []
+    head_line, header = records[0]
+    header = [h.lower() for h in header]
+    for i, name in enumerate(header):
+        if name not in INPUT_COLUMNS:
+            raise InputError(
+                f"'{src}' line {head_line}, column {i + 1}: unknown column '{name}'; "
+                f"known: {', '.join(INPUT_COLUMNS)}"
+            )
+        if name in header[:i]:
+            raise InputError(f"'{src}' line {head_line}, column {i + 1}: column '{name}' appears twice")
+    if "path" not in header:
+        raise InputError(f"the batch list '{src}' needs a header row with a 'path' column")
+    jobs = []
+    for line, row in records[1:]:
+        where = f"'{src}' line {line}"
+        if len(row) > len(header):
+            raise InputError(
+                f"{where}, column {len(header) + 1}: {len(row)} cells where the header has {len(header)}"
+            )
+        if len(row) < len(header):
+            raise InputError(
+                f"{where}, column '{header[len(row)]}' ({len(row) + 1}): missing; {len(row)} cells "
+                f"where the header has {len(header)}"
+            )
+        cells = dict(zip(header, row))
+        given = cells["path"]
+        if not given:
+            raise InputError(f"{where}, column 'path': empty path")
+        s, m, d = (_cell(cells.get(c, ""), c, where) for c in ("scale", "mass", "density"))
+        if m is None and d is None:
+            m, d = mass, density
+        full = Path(given).expanduser()
+        if not full.is_absolute():
+            full = src.parent / full
+        jobs.append(make_job(given, full, scale if s is None else s, m, d, line))
     return jobs
 
 
-# ---- the work of one object (runs on a worker) ----
+def _unique_jobs(jobs: list[Job], src: Path) -> list[Job]:
+    """Jobs without repeats (the first of each kept); a warning names the repeated lines."""
+    first: dict[str, Job] = {}
+    repeats = []
+    for job in jobs:
+        ident = json.dumps(job.identity(), sort_keys=True)
+        if ident in first:
+            repeats.append((job, first[ident]))
+        else:
+            first[ident] = job
+    if repeats:
+        where = ", ".join(
+            f"line {j.line} (= line {f.line})" if j.line is not None else j.object for j, f in repeats[:5]
+        )
+        more = f" and {len(repeats) - 5} more" if len(repeats) > 5 else ""
+        warnings.warn(
+            f"'{src}': {len(repeats)} rows repeat an earlier row's object (same file, scale and mass), "
+            f"planned once: {where}{more}",
+            HandposeWarning,
+            stacklevel=3,
+        )
+    return list(first.values())
+
+
+# ---- the work of one object: a worker's child process plans it under a deadline ----
+
+
+@dataclass(frozen=True)
+class Task:
+    """An object with what the run derived from it.
+
+    Attributes:
+        job: the object.
+        key: its part's name (:func:`part_key`).
+        seed: its plan's seed (:func:`object_seed`).
+    """
+
+    job: Job
+    key: str
+    seed: int
+
+
+def make_task(job: Job, settings: Settings) -> Task:
+    """The job's task under (checked) settings."""
+    return Task(job, part_key(job, settings), object_seed(job, settings))
 
 
 class _Timeout(Exception):
     pass
 
 
-def run_job(job: Job, settings: Settings) -> list[dict[str, Any]]:
-    """Plan one object; return its rows (one per grasp, or one describing the failure)."""
-    import warnings
+_IDLE: dict[Any, list[Any]] = {}  # warm children by what they were prepared for
+_IDLE_LOCK = threading.Lock()
 
+
+def _warm(hand: str, check: bool) -> None:
+    """Run once in a new child: imports and the hand's reach, before any deadline counts."""
+    from . import pipeline, planner  # noqa: F401
+
+    if hand != "none":
+        planner.hand_reach(hand)
+    if check:
+        from .sim import _mujoco
+
+        _mujoco()
+
+
+def _borrow(settings: Settings) -> Any:
+    from ._isolate import Child
+
+    tag = (settings.hand, settings.check)
+    with _IDLE_LOCK:
+        for other in [t for t in _IDLE if t != tag]:  # a new run: the old run's children go
+            for child in _IDLE.pop(other):
+                child.close()
+        idle = _IDLE.get(tag, [])
+        while idle:
+            child = idle.pop()
+            if child.alive:
+                return child
+    return Child(prepare=(_warm, tag))
+
+
+def _give_back(child: Any, settings: Settings) -> None:
+    with _IDLE_LOCK:
+        _IDLE.setdefault((settings.hand, settings.check), []).append(child)
+
+
+def run_job(job: Job, settings: Settings, task: Task | None = None) -> list[dict[str, Any]]:
+    """Plan one object; return its rows (one per grasp, or one describing the failure).
+
+    The plan runs in a child process (started once per worker thread and reused), so
+    ``settings.timeout`` holds: a plan that has not stopped itself ``TIMEOUT_GRACE`` after
+    its deadline is killed, whatever it is doing (a long load, a MuJoCo check).
+    """
+    from ._isolate import Died, Expired
+
+    settings = settings.checked()
+    task = make_task(job, settings) if task is None else task
+    child = _borrow(settings)
+    try:
+        child.start()  # its start-up is not the object's time
+    except (Died, Expired) as err:
+        child.kill()
+        return [_failure(task, settings, "error", f"the planning process did not start: {err}", None)]
+    start = time.perf_counter()
+    try:
+        rows = child.call(_plan_rows, task, settings, timeout=settings.timeout + TIMEOUT_GRACE)
+    except Expired:
+        rows = [_failure(task, settings, "timeout", f"no result within {settings.timeout:g} s", None)]
+    except Died as err:
+        rows = [_failure(task, settings, "error", f"{err} (a crash, or out of memory)", None)]
+    else:
+        _give_back(child, settings)
+    seconds = time.perf_counter() - start
+    for row in rows:
+        row["seconds"] = seconds
+    return rows
+
+
+def _plan_rows(task: Task, settings: Settings) -> list[dict[str, Any]]:
+    """Plan one object in this process (the child's side of :func:`run_job`)."""
     from .exceptions import HandposeError, MeshError
     from .planner import plan
     from .scene import Scene
 
-    start = time.perf_counter()
-    deadline = start + settings.timeout
+    job = task.job
+    deadline = time.perf_counter() + settings.timeout
 
     def progress(stage: str, done: int, total: int) -> None:
         if time.perf_counter() > deadline:
@@ -185,12 +498,8 @@ def run_job(job: Job, settings: Settings) -> list[dict[str, Any]]:
         scale=job.scale,
         mass=job.mass,
         density=job.density,
-        hand=settings.hand,
-        mu=settings.mu,
-        margin=settings.margin,
-        min_normal=settings.min_normal,
-        gravity=settings.gravity,
         title=job.object,
+        **settings.scene_fields(),
     )
     try:
         with warnings.catch_warnings():
@@ -199,38 +508,43 @@ def run_job(job: Job, settings: Settings) -> list[dict[str, Any]]:
                 scene,
                 top=settings.top,
                 candidates=settings.candidates,
-                seed=job.seed,
+                seed=task.seed,
                 check=settings.check,
                 progress=progress,
             )
     except _Timeout:
-        return [_failure(job, "timeout", f"no result within {settings.timeout:g} s", start)]
+        return [_failure(task, settings, "timeout", f"no result within {settings.timeout:g} s", None)]
     except MeshError as err:
-        return [_failure(job, "load_error", str(err), start)]
+        return [_failure(task, settings, "load_error", str(err), None)]
     except HandposeError as err:
-        return [_failure(job, "input_error", str(err), start)]
+        return [_failure(task, settings, "input_error", str(err), None)]
     except Exception as err:  # a bug: the batch goes on and the row says what happened
-        return [_failure(job, "error", f"{type(err).__name__}: {err}", start)]
+        return [_failure(task, settings, "error", f"{type(err).__name__}: {err}", None)]
     if not result.grasps:
-        return [_failure(job, "no_grasp", str(result.reason), start, mass=result.object.mass)]
-    seconds = time.perf_counter() - start
-    return [_grasp_row(job, rank, sol, seconds) for rank, sol in enumerate(result.grasps, 1)]
+        return [_failure(task, settings, "no_grasp", str(result.reason), result.object)]
+    return [_grasp_row(task, rank, sol) for rank, sol in enumerate(result.grasps, 1)]
 
 
-def _base(job: Job) -> dict[str, Any]:
-    return {"key": job.key, "object": job.object, "scale": job.scale, "seed": job.seed}
-
-
-def _failure(job: Job, status: str, error: str, start: float, mass: float | None = None) -> dict[str, Any]:
+def _base(task: Task, obj: Any) -> dict[str, Any]:
+    """The object's columns: its identity, and the scale and mass used (as given before loading)."""
+    job = task.job
     row = dict.fromkeys(COLUMNS)
-    row.update(_base(job))
-    row.update(
-        mass=mass if mass is not None else job.mass,
-        density=job.density,
-        status=status,
-        error=" ".join(error.split()),
-        seconds=time.perf_counter() - start,
-    )
+    row.update(key=task.key, object=job.object, path=job.path, sha256=job.sha256, seed=task.seed)
+    if obj is not None:
+        row.update(scale=float(obj.scale), mass=float(obj.mass), density=float(obj.density))
+    else:  # not loaded: what would have been used
+        default_density = DEFAULT_DENSITY if job.mass is None and job.density is None else None
+        row.update(
+            scale=1.0 if job.scale is None else job.scale,
+            mass=job.mass,
+            density=default_density if job.density is None else job.density,
+        )
+    return row
+
+
+def _failure(task: Task, settings: Settings, status: str, error: str, obj: Any) -> dict[str, Any]:
+    row = _base(task, obj)
+    row.update(status=status, error=" ".join(error.split()))
     return row
 
 
@@ -238,14 +552,11 @@ def _rows(a: Any) -> list[list[float]]:
     return (np.asarray(a, dtype=float) + 0.0).tolist()
 
 
-def _grasp_row(job: Job, rank: int, sol: Any, seconds: float) -> dict[str, Any]:
+def _grasp_row(task: Task, rank: int, sol: Any) -> dict[str, Any]:
     post, hand = sol.posture, sol.hand
     fr = post.friction
-    row = dict.fromkeys(COLUMNS)
-    row.update(_base(job))
+    row = _base(task, sol.object)
     row.update(
-        mass=float(sol.object.mass),
-        density=float(sol.object.density),
         status="ok",
         error=None,
         rank=rank,
@@ -266,7 +577,6 @@ def _grasp_row(job: Job, rank: int, sol: Any, seconds: float) -> dict[str, Any]:
         base_pose=None if hand is None else _rows(hand.base_pose),
         torque_ok=None if hand is None else bool(hand.torque_ok),
         check_ok=None if sol.check is None else bool(sol.check.ok),
-        seconds=seconds,
     )
     return row
 
@@ -280,6 +590,8 @@ def schema() -> Any:
         [
             ("key", pa.string()),
             ("object", pa.string()),
+            ("path", pa.string()),
+            ("sha256", pa.string()),
             ("scale", f64),
             ("mass", f64),
             ("density", f64),
@@ -310,7 +622,7 @@ def schema() -> Any:
 
 
 COLUMNS = (
-    "key object scale mass density seed status error rank cost phi theta rotation gravity_direction "
+    "key object path sha256 scale mass density seed status error rank cost phi theta rotation gravity_direction "
     "contacts normals forces normal_forces friction_usage margin min_normal hand joints base_pose "
     "torque_ok check_ok seconds"
 ).split()
@@ -324,23 +636,66 @@ def parts_folder(out: Path) -> Path:
     return out.with_name(out.name + ".parts")
 
 
-def _write_part(folder: Path, key: str, rows: list[dict[str, Any]]) -> None:
+def _settings_json(settings: Settings) -> str:
+    return json.dumps(
+        {f.name: _jsonable(getattr(settings, f.name)) for f in dataclasses.fields(settings)}, sort_keys=True
+    )
+
+
+def _write_part(folder: Path, task: Task, settings: Settings, rows: list[dict[str, Any]]) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     from ._io import write_atomic
 
-    table = pa.Table.from_pylist(rows, schema=schema())
+    about = {"object": task.job.object, **task.job.identity(), "status": rows[0]["status"]}
+    meta = {META_SETTINGS: _settings_json(settings).encode(), META_OBJECT: json.dumps(about).encode()}
+    table = pa.Table.from_pylist(rows, schema=schema().with_metadata(meta))
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink)
-    write_atomic(folder / f"{key}.parquet", sink.getvalue().to_pybytes())
+    write_atomic(folder / f"{task.key}.parquet", sink.getvalue().to_pybytes())
 
 
-def _finished(folder: Path) -> set[str]:
-    """Keys whose part exists (parts are written atomically, so one that exists is whole)."""
-    if not folder.is_dir():
-        return set()
-    return {p.stem for p in folder.glob("*.parquet")}
+def _part_info(path: Path, task: Task) -> dict[str, Any] | None:
+    """A part's recorded status and settings, or None (with a warning) when it is not valid."""
+    import pyarrow.parquet as pq
+
+    try:
+        found = pq.read_schema(path)
+        meta = found.metadata or {}
+        about = json.loads(meta[META_OBJECT])
+        recorded = json.loads(meta[META_SETTINGS])
+        valid = found.remove_metadata().equals(schema()) and isinstance(about, dict)
+        reason = "" if valid else "its columns are not this version's"
+    except Exception as err:  # noqa: BLE001 - whatever is wrong with the file, it is replanned
+        valid, reason = False, " ".join(str(err).split()) or type(err).__name__
+    if not valid:
+        warnings.warn(
+            f"part '{path}' of '{task.job.object}' is not a valid results part ({reason}): planning it again",
+            HandposeWarning,
+            stacklevel=3,
+        )
+        return None
+    return {"status": about.get("status"), "timeout": recorded.get("timeout")}
+
+
+def _settings_differ(folder: Path, settings: Settings) -> list[str]:
+    """The result-deciding settings in which the parts folder's record differs from these."""
+    manifest = folder / MANIFEST
+    if not manifest.is_file() or not any(folder.glob("*.parquet")):
+        return []
+    try:
+        old = json.loads(manifest.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []  # unreadable: the keys still keep other settings' results apart
+    if not isinstance(old, dict):
+        return []
+    new = settings.result_fields()
+    return [f"{k} {_text(old.get(k))} (now {_text(v)})" for k, v in new.items() if old.get(k, v) != v]
+
+
+def _text(value: Any) -> str:
+    return "default" if value is None else json.dumps(value)
 
 
 @dataclass
@@ -348,7 +703,7 @@ class Summary:
     """What a batch did.
 
     Attributes:
-        objects: objects in the input.
+        objects: distinct objects in the input (repeated rows are one).
         computed: objects planned by this run.
         skipped: objects whose part existed already (resumed).
         failed: failed objects by status (this run's and the resumed ones').
@@ -389,14 +744,14 @@ def run_batch(
     """Plan every job, writing a part per object and then the whole table.
 
     Args:
-        jobs: the objects (:func:`read_input`).
-        settings: the plan options.
+        jobs: the objects (:func:`read_input`); repeats are planned once.
+        settings: the plan options (checked here, before any work).
         out: the results table to write (Parquet).
-        workers: local worker processes (default: one per core); 0 runs in this process,
-            without Dask (serial, for debugging).
+        workers: local worker processes (default: one per core); 0 plans one object after
+            the other from this process, without Dask.
         scheduler: address of an existing Dask scheduler (``tcp://host:8786``) instead of a
             local cluster.
-        force: recompute objects whose part exists.
+        force: replan every object; the parts folder's earlier parts are removed first.
         progress: called as ``progress(done, total, seconds)`` as objects finish.
         announce: called with the local cluster's dashboard address.
 
@@ -404,127 +759,229 @@ def run_batch(
         What the run did.
 
     Raises:
-        InputError / OutputError: the output folder cannot be written.
+        InputError: a setting out of its range, or an output whose parts were planned with
+            other settings (naming them) and no ``force``.
+        OutputError: the output cannot be written.
     """
+    from ._util import require_module
+
+    settings = settings.checked()
+    require_module("pyarrow.parquet", "handpose batch", "batch")
+    if not (workers == 0 and scheduler is None):
+        require_module("dask.distributed", "handpose batch", "batch")
     out = Path(out)
     folder = parts_folder(out)
     if not out.parent.is_dir():
-        from .exceptions import OutputError
-
         raise OutputError(f"cannot write '{out}': directory '{out.parent}' does not exist")
-    folder.mkdir(exist_ok=True)
+    if not force:
+        differ = _settings_differ(folder, settings)
+        if differ:
+            raise InputError(
+                f"'{out}' holds results planned with other settings: {', '.join(differ)}; rerun with "
+                "--force to replan every object with these settings, or choose another --out"
+            )
+    try:
+        folder.mkdir(exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot write the parts folder '{folder}': {err.strerror}") from err
+    from ._io import write_atomic
+
+    if force:
+        for old in folder.glob("*.parquet"):
+            old.unlink()
+    write_atomic(folder / MANIFEST, json.dumps(settings.result_fields(), sort_keys=True, indent=1) + "\n")
     start = time.perf_counter()
-    summary = Summary(objects=len(jobs))
-    done = set() if force else _finished(folder)
-    todo = [j for j in _unique(jobs) if j.key not in done]
-    summary.skipped = len({j.key for j in jobs}) - len(todo)
+    tasks = list(_unique_tasks(make_task(j, settings) for j in jobs))
+    summary = Summary(objects=len(tasks))
+    todo = []
+    for task in tasks:
+        path = folder / f"{task.key}.parquet"
+        info = _part_info(path, task) if not force and path.is_file() else None
+        # a timeout is planned again under a longer timeout
+        longer = info is not None and info["status"] == "timeout" and (info["timeout"] or 0) < settings.timeout
+        if info is None or longer:
+            todo.append(task)
+        else:
+            summary.skipped += 1
     total = len(todo)
 
-    def finished(job: Job, rows: list[dict[str, Any]]) -> None:
-        _write_part(folder, job.key, rows)
+    def finished(task: Task, rows: list[dict[str, Any]]) -> None:
+        _write_part(folder, task, settings, rows)
         summary.computed += 1
         if progress is not None:
             progress(summary.computed, total, time.perf_counter() - start)
 
     if workers == 0 and scheduler is None:
-        for job in todo:
-            finished(job, run_job(job, settings))
-    else:
+        for task in todo:
+            finished(task, run_job(task.job, settings, task))
+    elif todo:
         _run_dask(todo, settings, finished, workers, scheduler, announce, summary)
-    summary.rows, summary.failed = _assemble(jobs, folder, out)
+    summary.rows, summary.failed = _assemble(tasks, folder, out, settings)
     summary.seconds = time.perf_counter() - start
     return summary
 
 
-def _unique(jobs: list[Job]) -> Iterator[Job]:
+def _unique_tasks(tasks: Iterator[Task]) -> Iterator[Task]:
     seen = set()
-    for j in jobs:
-        if j.key not in seen:
-            seen.add(j.key)
-            yield j
+    for t in tasks:
+        if t.key not in seen:
+            seen.add(t.key)
+            yield t
+
+
+# a Dask worker without a nanny, that dies with this process (the nanny's multiprocessing
+# queues are what left "leaked semaphore" warnings and /dev/shm entries after a SIGKILL)
+_WORKER = (
+    "import sys; from handpose._isolate import die_with_parent; die_with_parent(); "
+    "from distributed.cli.dask_worker import main; sys.argv[0] = 'dask worker'; main()"
+)
+
+
+class _LocalCluster:
+    """A scheduler in this process and worker processes that this process owns.
+
+    Dask's LocalCluster starts its workers through nannies that use multiprocessing
+    (semaphores the resource tracker reports as leaked when the run is SIGKILLed) and
+    takes seconds to stop them; these workers are plain subprocesses, in their own session
+    (Ctrl-C reaches only this process, which kills them at once), killed by the kernel
+    when this process ends, and restarted when one dies.
+    """
+
+    def __init__(self, n: int):
+        import logging
+
+        from dask.distributed import LocalCluster
+
+        self.n = n
+        self.scheduler = LocalCluster(
+            n_workers=0,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            silence_logs=logging.ERROR,
+        )
+        self.address = self.scheduler.scheduler_address
+        self.dashboard = self.scheduler.dashboard_link
+        self.procs: list[Any] = []
+        for _ in range(n):
+            self.procs.append(self._start())
+
+    def _start(self) -> Any:
+        import subprocess
+
+        env = dict(os.environ, DASK_LOGGING__DISTRIBUTED="error")
+        root = str(Path(__file__).resolve().parent.parent)
+        env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [os.environ.get("PYTHONPATH")])])
+        command = [sys.executable, "-c", _WORKER, self.address, "--no-nanny", "--nthreads", "1"]
+        command += ["--no-dashboard", "--death-timeout", "60"]
+        return subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def revive(self) -> None:
+        """Restart the workers that died."""
+        for i, proc in enumerate(self.procs):
+            if proc.poll() is not None:
+                self.procs[i] = self._start()
+
+    def kill_workers(self) -> None:
+        """Kill the workers at once (SIGKILL: their children die with them)."""
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.kill()
+        for proc in self.procs:
+            proc.wait()
+
+    def close(self) -> None:
+        """Stop the scheduler."""
+        self.scheduler.close(timeout=5)
 
 
 def _run_dask(
-    todo: list[Job],
+    todo: list[Task],
     settings: Settings,
-    finished: Callable[[Job, list[dict[str, Any]]], None],
+    finished: Callable[[Task, list[dict[str, Any]]], None],
     workers: int | None,
     scheduler: str | None,
     announce: Callable[[str], None] | None,
     summary: Summary,
 ) -> None:
-    import logging
-
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, wait
 
     cluster = None
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address="127.0.0.1:0",
-            silence_logs=logging.ERROR,
-        )
-        summary.dashboard = cluster.dashboard_link
+        cluster = _LocalCluster(n)
+        summary.dashboard = cluster.dashboard
         if announce is not None:
-            announce(cluster.dashboard_link)
-        client = Client(cluster)
+            announce(cluster.dashboard)
+        client = Client(cluster.address)
     else:
         try:
             client = Client(scheduler, timeout=30)
         except OSError as err:
             raise InputError(f"cannot reach the Dask scheduler at '{scheduler}': {err}") from err
     try:
-        limit = IN_FLIGHT_PER_WORKER * max(1, len(client.scheduler_info().get("workers", {})) or workers or 1)
+        n_workers = len(client.scheduler_info().get("workers", {})) if cluster is None else cluster.n
+        limit = IN_FLIGHT_PER_WORKER * max(1, n_workers or workers or 1)
         queue = iter(todo)
-        by_key: dict[str, Job] = {}
+        pending: dict[Any, Task] = {}
 
-        def submit(job: Job) -> Any:
-            by_key[job.key] = job
-            return client.submit(run_job, job, settings, key=f"handpose-{job.key}", pure=False, retries=2)
+        def submit(task: Task) -> None:
+            future = client.submit(
+                run_job, task.job, settings, task, key=f"handpose-{task.key}", pure=False, retries=2
+            )
+            pending[future] = task
 
-        running = as_completed([submit(j) for _, j in zip(range(limit), queue)])
-        for future in running:
-            job = by_key.pop(future.key.removeprefix("handpose-"))
+        for task in queue:
+            submit(task)
+            if len(pending) >= limit:
+                break
+        while pending:
             try:
-                rows = future.result()
-            except Exception as err:  # the task's worker died more often than Dask retries
-                rows = [_failure(job, "error", f"{type(err).__name__}: {err}", time.perf_counter())]
-                rows[0]["seconds"] = None
-            finished(job, rows)
-            future.release()
-            nxt = next(queue, None)
-            if nxt is not None:
-                running.add(submit(nxt))
+                done, _ = wait(list(pending), timeout=1.0, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = set()
+            if cluster is not None:
+                cluster.revive()
+            for future in done:
+                task = pending.pop(future)
+                try:
+                    rows = future.result()
+                except Exception as err:  # the task's worker died more often than Dask retries
+                    rows = [_failure(task, settings, "error", f"{type(err).__name__}: {err}", None)]
+                finished(task, rows)
+                future.release()
+                nxt = next(queue, None)
+                if nxt is not None:
+                    submit(nxt)
     finally:
-        client.close()
+        if cluster is not None:
+            cluster.kill_workers()  # first: nothing waits for a task to end
+        client.close(timeout=5)
         if cluster is not None:
             cluster.close()
 
 
-def _assemble(jobs: list[Job], folder: Path, out: Path) -> tuple[int, Counter]:
+def _assemble(tasks: list[Task], folder: Path, out: Path, settings: Settings) -> tuple[int, Counter]:
     """Write the final table from the parts, in the input's order; return (rows, failures)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     from ._io import write_atomic
 
-    tables, failed, seen = [], Counter(), set()
-    for job in jobs:
-        if job.key in seen:
-            continue
-        seen.add(job.key)
-        path = folder / f"{job.key}.parquet"
-        if not path.is_file():
-            continue
-        table = pq.read_table(path, schema=schema())
-        tables.append(table)
+    tables, failed = [], Counter()
+    for task in tasks:
+        path = folder / f"{task.key}.parquet"
+        try:
+            table = pq.read_table(path, schema=schema())
+        except Exception as err:  # noqa: BLE001 - checked or written by this run: a real fault
+            raise OutputError(f"cannot read the part '{path}' of '{task.job.object}': {err}") from err
+        names = pa.array([task.job.object] * table.num_rows, pa.string())
+        tables.append(table.set_column(table.schema.get_field_index("object"), "object", names))
         status = table.column("status")[0].as_py()
         if status != "ok":
             failed[status] += 1
     table = pa.concat_tables(tables) if tables else schema().empty_table()
+    table = table.replace_schema_metadata({META_SETTINGS: _settings_json(settings).encode()})
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink)
     write_atomic(out, sink.getvalue().to_pybytes())

@@ -196,9 +196,19 @@ def build_parser() -> argparse.ArgumentParser:
     batch.add_argument("--margin", type=float, metavar="S", help="friction safety factor (default 2)")
     batch.add_argument("--min-normal", type=float, metavar="FN", help="squeeze [N] (default M g)")
     batch.add_argument("--gravity", type=float, metavar="G", help="gravity [m/s^2] (default 9.81)")
+    batch.add_argument(
+        "--torque-limits",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="with a hand: keep the joint torques within the hand's limits (default on)",
+    )
     batch.add_argument("--top", type=int, default=None, metavar="K", help="grasps per object (default 5)")
     batch.add_argument(
-        "--candidates", type=int, default=None, metavar="N", help="contact sets per object (default 400)"
+        "--candidates",
+        type=int,
+        default=None,
+        metavar="N",
+        help="contact sets per object (default 400, 1000 with a hand)",
     )
     batch.add_argument("--seed", type=int, default=0, metavar="N", help="the run's seed (default 0)")
     batch.add_argument("--check", action="store_true", help="simulate each object's grasps in MuJoCo")
@@ -207,14 +217,16 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="local worker processes (default: one per core; 0: serial, in this process)",
+        help="local worker processes (default: one per core; 0: one object after the other, without Dask)",
     )
     batch.add_argument(
         "--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786"
     )
     again = batch.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="skip objects already done (the default)")
-    again.add_argument("--force", action="store_true", help="recompute every object")
+    again.add_argument(
+        "--force", action="store_true", help="replan every object (also under settings other than OUT's)"
+    )
     batch.add_argument(
         "--timeout", type=float, default=None, metavar="SECONDS", help="per object (default 600)"
     )
@@ -271,8 +283,19 @@ def _check_outputs(args: argparse.Namespace) -> None:
         )
     if args.plot == "-":
         raise InputError("--plot needs a file name: its extension gives the format")
+    _require_outputs(args)
     for path, what in ((args.json, "the JSON"), (args.html, "the page"), (args.plot, "the plot")):
         _check_output(path, what)
+
+
+def _require_outputs(args: argparse.Namespace) -> None:
+    """Fail before solving when an output's optional module is missing (one line, exit 2)."""
+    from ._util import require_module
+
+    if getattr(args, "plot", None):
+        require_module("matplotlib", "--plot", "plot")
+    if getattr(args, "html", None):
+        require_module("meshcat", "--html", None)
 
 
 def _check_output(path: str | None, what: str) -> None:
@@ -362,36 +385,33 @@ def _progress_bar() -> Any:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
+    from ._util import require_module
     from .batch import DEFAULT_TIMEOUT, Settings, progress_bar, read_input, run_batch
     from .exceptions import InputError
-    from .inputs import DEFAULT_GRAVITY, check_gravity, parse_mu, positive
-    from .pipeline import _hand_spec
-    from .planner import DEFAULT_TOP, _check_counts, default_candidates
+    from .inputs import DEFAULT_GRAVITY, parse_mu
+    from .planner import DEFAULT_TOP
 
-    top, candidates, seed = _check_counts(
-        DEFAULT_TOP if args.top is None else args.top,
-        default_candidates(args.hand) if args.candidates is None else args.candidates,
-        args.seed,
-    )
+    # every run-wide value is checked before any work (a bad one in a CSV row is its row's error)
     if args.workers is not None and args.workers < 0:
         raise InputError(f"--workers must be 0 or more, got {args.workers}")
-    if args.check:
-        _require_sim()
-    _hand_spec(args.hand)
-    _check_output(args.out, "the table")
+    require_module("pyarrow.parquet", "handpose batch", "batch")
+    if not (args.workers == 0 and args.scheduler is None):
+        require_module("dask.distributed", "handpose batch", "batch")
     settings = Settings(
         hand=args.hand or "none",
         mu=None if args.mu is None else parse_mu(args.mu),
         margin=args.margin,
         min_normal=args.min_normal,
-        top=top,
-        candidates=candidates,
-        seed=seed,
+        torque_limits=True if args.torque_limits is None else args.torque_limits,
+        gravity=DEFAULT_GRAVITY if args.gravity is None else args.gravity,
+        top=DEFAULT_TOP if args.top is None else args.top,
+        candidates=args.candidates,
+        seed=args.seed,
         check=args.check,
-        gravity=DEFAULT_GRAVITY if args.gravity is None else check_gravity(args.gravity),
-        timeout=DEFAULT_TIMEOUT if args.timeout is None else positive("--timeout", args.timeout, "s"),
-    )
-    jobs = read_input(args.input, scale=args.scale, mass=args.mass, density=args.density, seed=seed)
+        timeout=DEFAULT_TIMEOUT if args.timeout is None else args.timeout,
+    ).checked()
+    _check_output(args.out, "the table")
+    jobs = read_input(args.input, scale=args.scale, mass=args.mass, density=args.density)
     show = not args.quiet
 
     def announce(link: str) -> None:
@@ -471,9 +491,12 @@ def _finish(
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
+    from ._util import require_module
     from .pipeline import solve
     from .report import summary
     from .viewer import serve
+
+    require_module("meshcat", "handpose view", None)
 
     sol = solve(_scene_from_args(args))
     sys.stdout.write(summary(sol))
