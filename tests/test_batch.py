@@ -12,7 +12,6 @@ import subprocess
 import sys
 import threading
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -183,9 +182,24 @@ def test_a_killed_run_resumes_without_computing_an_object_twice(serial, tmp_path
     _, fifo = _stalling_mesh(copy)
     out = tmp_path / "r.parquet"
     parts = parts_folder(out)
-    cmd = [str(BATCH), "batch", str(copy), "--out", str(out), "--mass", "0.2", "--candidates", "40", "--top", "2"]
+    cmd = [
+        str(BATCH),
+        "batch",
+        str(copy),
+        "--out",
+        str(out),
+        "--mass",
+        "0.2",
+        "--candidates",
+        "40",
+        "--top",
+        "2",
+    ]
     proc = subprocess.Popen(
-        [*cmd, "--workers", "2", "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
+        [*cmd, "--workers", "2", "--quiet"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
     )
     try:
         deadline = time.monotonic() + 120
@@ -220,12 +234,23 @@ def test_a_killed_run_resumes_without_computing_an_object_twice(serial, tmp_path
 
 
 def test_ctrl_c_stops_a_two_worker_batch_at_once(tmp_path):
-    """SIGINT while both workers plan: exit 130 with one line, within a second or two, nothing left running."""
+    """SIGINT while both workers plan: exit 130, one line, within a second or two, nothing left running."""
     folder = _objects(tmp_path / "in", 4)
     _stalling_mesh(folder)
     out = tmp_path / "c.parquet"
     proc = subprocess.Popen(
-        [str(BATCH), "batch", str(folder), "--out", str(out), "--candidates", "40", "--workers", "2", "--quiet"],
+        [
+            str(BATCH),
+            "batch",
+            str(folder),
+            "--out",
+            str(out),
+            "--candidates",
+            "40",
+            "--workers",
+            "2",
+            "--quiet",
+        ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         start_new_session=True,
@@ -277,10 +302,22 @@ def test_a_csv_list_with_scales_and_masses(tmp_path):
     [
         (lambda d: d / "missing", "batch input not found"),
         (lambda d: _write(d / "x.csv", "scale\n1\n"), "needs a header row with a 'path' column"),
-        (lambda d: _write(d / "w.csv", "path, weight\na.stl,1\n"), "line 1, column 2: unknown column 'weight'"),
-        (lambda d: _write(d / "v.csv", "path,scale,scale\na.stl,1,1\n"), "column 3: column 'scale' appears twice"),
-        (lambda d: _write(d / "y.csv", "path,mass\na.stl,heavy\n"), "line 2, column 'mass': 'heavy' is not a"),
-        (lambda d: _write(d / "n.csv", "path,mass\na.stl,nan\n"), "line 2, column 'mass': 'nan' is not a finite"),
+        (
+            lambda d: _write(d / "w.csv", "path, weight\na.stl,1\n"),
+            "line 1, column 2: unknown column 'weight'",
+        ),
+        (
+            lambda d: _write(d / "v.csv", "path,scale,scale\na.stl,1,1\n"),
+            "column 3: column 'scale' appears twice",
+        ),
+        (
+            lambda d: _write(d / "y.csv", "path,mass\na.stl,heavy\n"),
+            "line 2, column 'mass': 'heavy' is not a",
+        ),
+        (
+            lambda d: _write(d / "n.csv", "path,mass\na.stl,nan\n"),
+            "line 2, column 'mass': 'nan' is not a finite",
+        ),
         (lambda d: _write(d / "r.csv", "path,mass\n\na.stl,1\nb.stl,1,2\n"), "line 4, column 3: 3 cells"),
         (lambda d: _write(d / "s.csv", "path,mass\na.stl,1\nb.stl\n"), "line 3, column 'mass' (2): missing"),
         (lambda d: _write(d / "e.csv", "path,mass\n ,1\n"), "line 2, column 'path': empty path"),
@@ -289,9 +326,11 @@ def test_a_csv_list_with_scales_and_masses(tmp_path):
     ],
 )
 def test_bad_input_is_one_line_exit_2(tmp_path, make, text):
-    """A missing or unreadable INPUT; a CSV without paths, with an unknown or repeated column, a
-    ragged row, an empty path or a cell that is not a finite number: one line naming the line and
-    the column, exit 2, nothing written."""
+    """A bad INPUT or CSV: one line naming the line and the column, exit 2, nothing written.
+
+    A missing or unreadable INPUT; a CSV without paths, with an unknown or repeated column, a
+    ragged row, an empty path or a cell that is not a finite number.
+    """
     source = make(tmp_path)
     r = run_cli("batch", str(source), "--out", str(tmp_path / "o.parquet"), "--workers", "0")
     assert r.returncode == 2 and r.stderr.startswith("error: ") and text in r.stderr, r.stderr
@@ -318,8 +357,10 @@ def test_an_object_over_its_timeout_is_a_row(tmp_path):
 
 
 def test_a_timeout_holds_through_a_call_that_cannot_be_interrupted(tmp_path):
-    """A load blocked in the kernel (a pipe) is abandoned at the timeout plus TIMEOUT_GRACE (+ 0.5 s
-    of slack for a loaded machine); the next object is planned normally."""
+    """A load blocked in the kernel (a pipe) is abandoned within the timeout plus TIMEOUT_GRACE.
+
+    The test allows 0.5 s more for a loaded machine; the next object is planned normally.
+    """
     _, fifo = _stalling_mesh(tmp_path)
     job = read_input(tmp_path, mass=0.3)[0]
     _release(fifo, 8.0)  # without a hard deadline the load would end here
@@ -449,7 +490,9 @@ def test_two_folders_with_the_same_file_name_do_not_collide(tmp_path):
     second = run_batch(read_input(ball), SETTINGS, out, workers=0)
     rows = pq.read_table(out).to_pylist()
     assert first.computed == 1 and second.computed == 1 and second.skipped == 0
-    assert {r["object"] for r in rows} == {"a.stl"} and {r["path"] for r in rows} == {str((ball / "a.stl").resolve())}
+    assert {r["object"] for r in rows} == {"a.stl"} and {r["path"] for r in rows} == {
+        str((ball / "a.stl").resolve())
+    }
     assert rows[0]["mass"] != mass_box and rows[0]["mass"] < 0.15  # the ball's 113 g, not the box's 210 g
 
 
@@ -480,11 +523,15 @@ def test_a_csv_as_spreadsheets_write_it(tmp_path):
     (tmp_path / "box.stl").write_bytes((ROOT / "objects" / "box.stl").read_bytes())
     listing = tmp_path / "list.csv"
     listing.write_bytes(
-        "\ufeff path , Scale , mass \r\n box.stl , 0.5 , 0.3 \r\n\r\n,,\r\nbox.stl,1,\r\n./box.stl , 0.5, 0.3\r\n".encode()
+        "\ufeff path , Scale , mass \r\n box.stl , 0.5 , 0.3 \r\n\r\n,,\r\n"
+        "box.stl,1,\r\n./box.stl , 0.5, 0.3\r\n".encode()
     )
     with pytest.warns(HandposeWarning, match=r"1 rows repeat .* line 6 \(= line 2\)"):
         jobs = read_input(listing, mass=0.25)
-    assert [(j.object, j.scale, j.mass, j.line) for j in jobs] == [("box.stl", 0.5, 0.3, 2), ("box.stl", 1.0, 0.25, 5)]
+    assert [(j.object, j.scale, j.mass, j.line) for j in jobs] == [
+        ("box.stl", 0.5, 0.3, 2),
+        ("box.stl", 1.0, 0.25, 5),
+    ]
     out = tmp_path / "t.parquet"
     summary = run_batch(jobs + jobs[:1], SETTINGS, out, workers=0)
     rows = pq.read_table(out).to_pylist()
@@ -493,11 +540,13 @@ def test_a_csv_as_spreadsheets_write_it(tmp_path):
 
 
 def test_a_bad_value_in_one_row_is_that_objects_row(tmp_path):
-    """A CSV row with a value out of range (scale 0, a negative mass) is an input_error row; the rest is planned."""
+    """A CSV row with a value out of range (scale 0, a negative mass) is an input_error row; the rest runs."""
     (tmp_path / "box.stl").write_bytes((ROOT / "objects" / "box.stl").read_bytes())
     listing = _write(tmp_path / "l.csv", "path,scale,mass\nbox.stl,0,\nbox.stl,1,-2\nbox.stl,1,0.3\n")
     out = tmp_path / "t.parquet"
-    r = run_cli("batch", str(listing), "--out", str(out), "--candidates", "40", "--top", "1", "--workers", "0")
+    r = run_cli(
+        "batch", str(listing), "--out", str(out), "--candidates", "40", "--top", "1", "--workers", "0"
+    )
     assert r.returncode == 0 and "failed: input_error 2" in r.stdout, r.stderr
     rows = pq.read_table(out).to_pylist()
     assert [r["status"] for r in rows] == ["input_error", "input_error", "ok"]

@@ -234,7 +234,9 @@ def _file_sha256(path: Path) -> str | None:
     return digest.hexdigest()
 
 
-def make_job(obj: str, path: str | os.PathLike[str], scale: Any, mass: Any, density: Any, line: int | None = None) -> Job:
+def make_job(
+    obj: str, path: str | os.PathLike[str], scale: Any, mass: Any, density: Any, line: int | None = None
+) -> Job:
     """A job for the mesh at ``path`` (resolved, its bytes hashed)."""
     full = Path(path).expanduser().resolve()
     return Job(obj, str(full), _file_sha256(full), scale, mass, density, line)
@@ -318,7 +320,9 @@ def _read_csv(src: Path, scale: Any, mass: Any, density: Any) -> list[Job]:
                 records.append((end + 1, row))  # the line the record starts on
                 end = reader.line_num
     except (OSError, UnicodeDecodeError, csv.Error) as err:
-        raise InputError(f"cannot read the batch list '{src}': {getattr(err, 'strerror', None) or err}") from err
+        raise InputError(
+            f"cannot read the batch list '{src}': {getattr(err, 'strerror', None) or err}"
+        ) from err
     records = [(n, [c.strip() for c in row]) for n, row in records if any(c.strip() for c in row)]
     if not records:
         return []
@@ -622,7 +626,8 @@ def schema() -> Any:
 
 
 COLUMNS = (
-    "key object path sha256 scale mass density seed status error rank cost phi theta rotation gravity_direction "
+    "key object path sha256 scale mass density seed status error rank cost phi theta rotation "
+    "gravity_direction "
     "contacts normals forces normal_forces friction_usage margin min_normal hand joints base_pose "
     "torque_ok check_ok seconds"
 ).split()
@@ -798,7 +803,9 @@ def run_batch(
         path = folder / f"{task.key}.parquet"
         info = _part_info(path, task) if not force and path.is_file() else None
         # a timeout is planned again under a longer timeout
-        longer = info is not None and info["status"] == "timeout" and (info["timeout"] or 0) < settings.timeout
+        longer = (
+            info is not None and info["status"] == "timeout" and (info["timeout"] or 0) < settings.timeout
+        )
         if info is None or longer:
             todo.append(task)
         else:
@@ -968,7 +975,8 @@ def _assemble(tasks: list[Task], folder: Path, out: Path, settings: Settings) ->
 
     from ._io import write_atomic
 
-    tables, failed = [], Counter()
+    tables: list[Any] = []
+    failed: Counter[str] = Counter()
     for task in tasks:
         path = folder / f"{task.key}.parquet"
         try:
