@@ -836,72 +836,6 @@ def _unique_tasks(tasks: Iterator[Task]) -> Iterator[Task]:
             yield t
 
 
-# a Dask worker without a nanny, that dies with this process (the nanny's multiprocessing
-# queues are what left "leaked semaphore" warnings and /dev/shm entries after a SIGKILL)
-_WORKER = (
-    "import sys; from handpose._isolate import die_with_parent; die_with_parent(); "
-    "from distributed.cli.dask_worker import main; sys.argv[0] = 'dask worker'; main()"
-)
-
-
-class _LocalCluster:
-    """A scheduler in this process and worker processes that this process owns.
-
-    Dask's LocalCluster starts its workers through nannies that use multiprocessing
-    (semaphores the resource tracker reports as leaked when the run is SIGKILLed) and
-    takes seconds to stop them; these workers are plain subprocesses, in their own session
-    (Ctrl-C reaches only this process, which kills them at once), killed by the kernel
-    when this process ends, and restarted when one dies.
-    """
-
-    def __init__(self, n: int):
-        import logging
-
-        from dask.distributed import LocalCluster
-
-        self.n = n
-        self.scheduler = LocalCluster(
-            n_workers=0,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-            silence_logs=logging.ERROR,
-        )
-        self.address = self.scheduler.scheduler_address
-        self.dashboard = self.scheduler.dashboard_link
-        self.procs: list[Any] = []
-        for _ in range(n):
-            self.procs.append(self._start())
-
-    def _start(self) -> Any:
-        import subprocess
-
-        env = dict(os.environ, DASK_LOGGING__DISTRIBUTED="error")
-        root = str(Path(__file__).resolve().parent.parent)
-        env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [os.environ.get("PYTHONPATH")])])
-        command = [sys.executable, "-c", _WORKER, self.address, "--no-nanny", "--nthreads", "1"]
-        command += ["--no-dashboard", "--death-timeout", "60"]
-        return subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, start_new_session=True)
-
-    def revive(self) -> None:
-        """Restart the workers that died."""
-        for i, proc in enumerate(self.procs):
-            if proc.poll() is not None:
-                self.procs[i] = self._start()
-
-    def kill_workers(self) -> None:
-        """Kill the workers at once (SIGKILL: their children die with them)."""
-        for proc in self.procs:
-            if proc.poll() is None:
-                proc.kill()
-        for proc in self.procs:
-            proc.wait()
-
-    def close(self) -> None:
-        """Stop the scheduler."""
-        self.scheduler.close(timeout=5)
-
-
 def _run_dask(
     todo: list[Task],
     settings: Settings,
@@ -916,7 +850,9 @@ def _run_dask(
     cluster = None
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        cluster = _LocalCluster(n)
+        from ._cluster import LocalProcessCluster
+
+        cluster = LocalProcessCluster(n)
         summary.dashboard = cluster.dashboard
         if announce is not None:
             announce(cluster.dashboard)
