@@ -15,6 +15,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+MAX_RESTARTS = 10  # worker restarts in one run before it gives up
+
 # a Dask worker without a nanny that the kernel kills when this process ends
 _WORKER = (
     "import sys; from handpose._isolate import die_with_parent; die_with_parent(); "
@@ -46,6 +48,7 @@ class LocalProcessCluster:
         self.address = self.scheduler.scheduler_address
         self.dashboard = self.scheduler.dashboard_link
         self.procs: list[Any] = []
+        self.restarts = 0
         for _ in range(n):
             self.procs.append(self._start())
 
@@ -58,9 +61,21 @@ class LocalProcessCluster:
         return subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, start_new_session=True)
 
     def revive(self) -> None:
-        """Restart the workers that died."""
+        """Restart the workers that died.
+
+        Raises:
+            HandposeError: workers died ``MAX_RESTARTS`` times (they cannot start, say).
+        """
+        from .exceptions import HandposeError
+
         for i, proc in enumerate(self.procs):
             if proc.poll() is not None:
+                self.restarts += 1
+                if self.restarts > MAX_RESTARTS:
+                    raise HandposeError(
+                        f"the Dask workers keep ending (the last with exit status {proc.returncode}); "
+                        "try --workers 0 to plan without Dask"
+                    )
                 self.procs[i] = self._start()
 
     def kill_workers(self) -> None:

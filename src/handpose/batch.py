@@ -30,6 +30,7 @@ per core by default, or an existing cluster (``--scheduler``).
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import dataclasses
 import hashlib
@@ -143,7 +144,7 @@ class Settings:
                 ``check`` without MuJoCo installed.
         """
         from .friction import check_margin
-        from .inputs import DEFAULT_MARGIN, parse_mu, positive
+        from .inputs import DEFAULT_MARGIN, check_gravity, number, parse_mu, positive
         from .pipeline import check_scene
         from .planner import DEFAULT_MU, _check_counts, default_candidates
         from .scene import Scene
@@ -153,7 +154,9 @@ class Settings:
         if isinstance(mu, tuple) and len(set(mu)) == 1:
             mu = mu[0]
         margin = check_margin(DEFAULT_MARGIN if self.margin is None else self.margin)
-        min_normal = None if self.min_normal is None else float(self.min_normal)
+        min_normal = (
+            None if self.min_normal is None else number("min_normal", self.min_normal, (0.0, math.inf))
+        )
         for name in ("torque_limits", "check"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
@@ -165,7 +168,7 @@ class Settings:
             mu=mu,
             margin=margin,
             min_normal=min_normal,
-            gravity=float(self.gravity),
+            gravity=check_gravity(self.gravity),
             top=top,
             candidates=candidates,
             seed=seed,
@@ -881,7 +884,7 @@ def _run_dask(
         while pending:
             try:
                 done, _ = wait(list(pending), timeout=1.0, return_when="FIRST_COMPLETED")
-            except TimeoutError:
+            except (TimeoutError, asyncio.TimeoutError):  # distinct types on Python 3.10
                 done = set()
             if cluster is not None:
                 cluster.revive()
