@@ -26,7 +26,7 @@ def _numbers(text: str) -> dict:
 @pytest.mark.parametrize("hand", ["none", "allegro_right"])
 def test_batch_settings_plan_what_plan_plans(hand):
     """batch.Settings defaults to plan()'s counts and gravity: 1000 candidates with a hand, not 400."""
-    settings = Settings(hand=hand)
+    settings = Settings(hand=hand).checked()  # None resolved: the plan's default for the hand
     assert settings.candidates == inputs.default_candidates(hand)
     assert settings.candidates == (inputs.HAND_CANDIDATES if hand != "none" else inputs.DEFAULT_CANDIDATES)
     assert (settings.top, settings.seed, settings.gravity) == (
@@ -34,7 +34,9 @@ def test_batch_settings_plan_what_plan_plans(hand):
         inputs.DEFAULT_SEED,
         inputs.DEFAULT_GRAVITY,
     )
-    assert Settings(hand=hand, candidates=7).candidates == 7  # asked for, given
+    assert Settings(hand=hand, candidates=7).checked().candidates == 7  # asked for, given
+    assert Settings(hand=hand, mu=None).checked().mu == inputs.DEFAULT_MU
+    assert Settings(hand=hand).checked().margin == inputs.DEFAULT_MARGIN
 
 
 def test_one_name_for_the_default_friction_coefficient():
