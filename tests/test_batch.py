@@ -29,7 +29,7 @@ from handpose.batch import (
     run_batch,
     run_job,
 )
-from handpose.exceptions import HandposeError, HandposeWarning
+from handpose.exceptions import HandposeError, HandposeWarning, OutputError
 
 from .conftest import ROOT, run_cli
 
@@ -567,6 +567,7 @@ def test_a_bad_value_in_one_row_is_that_objects_row(tmp_path):
         (["--candidates", "0"], "candidates must be a whole number in [1, 100000]"),
         (["--timeout", "0"], "timeout must be positive"),
         (["--hand", "alegro"], "unknown hand 'alegro'"),
+        (["--mu", "0.5,0.6"], "mu: give one value or one per contact (3), got 2"),
     ],
 )
 def test_a_bad_run_wide_value_stops_before_any_work(tmp_path, flags, text):
@@ -596,3 +597,131 @@ def test_the_folder_table_carries_the_scale_and_mass_used(tmp_path):
     assert rows and all(r["status"] == "ok" for r in rows)
     assert {(r["scale"], r["density"]) for r in rows} == {(1.0, 1000.0)}
     assert all(r["mass"] == pytest.approx(1000.0 * 0.05 * 0.06 * 0.07) for r in rows)
+
+
+@pytest.mark.parametrize(
+    "source, out, text",
+    [
+        ("in", "in/a.stl", "it is the mesh of the object 'a.stl'"),
+        ("l.csv", "in/a.stl", "it is the mesh of the object 'in/a.stl'"),
+        ("l.csv", "l.csv", "it is the batch's input"),
+        ("in", "in/new.obj", "it would be a mesh inside the input folder"),
+        ("in", "r.txt", "needs a .parquet file name"),
+        ("in", os.devnull, "needs a .parquet file name"),
+        ("in", "old.parquet", "it exists and is not a Parquet file"),
+    ],
+)
+def test_the_output_never_replaces_an_input_or_a_foreign_file(tmp_path, source, out, text):
+    """--out naming the input list, an object's mesh, a file that is not Parquet: exit 2, nothing touched."""
+    _box_folder(tmp_path / "in")
+    _write(tmp_path / "l.csv", "path\nin/a.stl\n")
+    _write(tmp_path / "old.parquet", "not a table\n")
+    before = _files(tmp_path)
+    out = tmp_path / out
+    r = run_cli("batch", str(tmp_path / source), "--out", str(out), "--workers", "0", "--candidates", "10")
+    assert r.returncode == 2 and r.stderr.startswith("error: ") and text in r.stderr, r.stderr
+    assert r.stderr.count("\n") == 1 and _files(tmp_path) == before
+    if "input" not in text:  # the Python API: the same rule (it is not told the input itself)
+        with pytest.raises(OutputError, match=text):
+            run_batch(read_input(tmp_path / source), SETTINGS, out, workers=0)
+        assert _files(tmp_path) == before
+
+
+def test_rows_meaning_the_same_object_are_one(tmp_path):
+    """Scale 1 or empty, density 1000 or none: one object, with the folder run's key."""
+    folder = _box_folder(tmp_path / "in")
+    listing = _write(tmp_path / "l.csv", "path,scale,density\nin/a.stl,1,\nin/a.stl,,\nin/a.stl,,1000\n")
+    with pytest.warns(HandposeWarning, match="2 rows repeat"):
+        (job,) = read_input(listing)
+    settings = SETTINGS.checked()
+    assert make_task(job, settings).key == make_task(read_input(folder)[0], settings).key
+    listing = _write(tmp_path / "m.csv", "path,mass\nin/a.stl,0.2\n")
+    by_mass = read_input(folder, mass=0.2)[0]
+    assert make_task(read_input(listing)[0], settings).key == make_task(by_mass, settings).key
+
+
+def test_a_serial_batch_leaves_no_process_or_open_file(tmp_path):
+    """--workers 0: the warm planning child is stopped at the end (no ResourceWarning at exit)."""
+    folder = _box_folder(tmp_path / "in")
+    code = "import sys; from handpose.cli import main; sys.exit(main(sys.argv[1:]))"
+    out = tmp_path / "o.parquet"
+    argv = ["batch", str(folder), "--out", str(out), "--workers", "0", "--candidates", "10"]
+    r = subprocess.run(
+        [sys.executable, "-W", "always::ResourceWarning", "-c", code, *argv, "--top", "1", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "ResourceWarning" not in r.stderr and "still running" not in r.stderr, r.stderr
+
+
+def test_an_interrupted_object_leaves_no_child(tmp_path, monkeypatch):
+    """Ctrl-C (or any fault of the parent's side) during a plan kills the child it was borrowed."""
+    from handpose import batch
+    from handpose._isolate import Child
+
+    folder = _box_folder(tmp_path / "in")
+    (job,) = read_input(folder)
+    used = []
+    real_call = Child.call
+
+    def interrupted(self, fn, *args, timeout=None):
+        used.append(self)
+        real_call(self, abs, -1)  # the child is running
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Child, "call", interrupted)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_job(job, Settings(candidates=10, top=1))
+        assert used and not used[0].alive
+        assert not any(used[0] is c for idle in batch._IDLE.values() for c in idle)
+    finally:
+        for c in used:
+            c.kill()
+        batch.close_idle()
+
+
+def test_a_cluster_whose_setup_fails_is_stopped(tmp_path, monkeypatch):
+    """A worker that cannot start, or a client that cannot connect: scheduler and workers stopped."""
+    import dask.distributed as dd
+
+    from handpose import _cluster
+
+    folder = _box_folder(tmp_path / "in")
+    schedulers, procs = [], []
+
+    class Recorded(dd.LocalCluster):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            schedulers.append(self)
+
+    real_start = _cluster.LocalProcessCluster._start
+
+    def start(self):
+        if len(procs) == 1:
+            raise OSError("cannot start a worker")
+        procs.append(real_start(self))
+        return procs[-1]
+
+    monkeypatch.setattr(dd, "LocalCluster", Recorded)
+    monkeypatch.setattr(_cluster.LocalProcessCluster, "_start", start)
+    with pytest.raises(OSError, match="cannot start a worker"):
+        run_batch(read_input(folder), SETTINGS, tmp_path / "a.parquet", workers=2)
+    assert len(schedulers) == 1 and schedulers[0].status.name == "closed"
+    assert len(procs) == 1 and procs[0].poll() is not None
+
+    def no_client(*args, **kwargs):
+        raise OSError("no client")
+
+    procs.clear()
+    monkeypatch.setattr(dd, "Client", no_client)
+    with pytest.raises(OSError, match="no client"):
+        run_batch(read_input(folder), SETTINGS, tmp_path / "b.parquet", workers=1)
+    assert len(schedulers) == 2 and schedulers[1].status.name == "closed"
+    assert len(procs) == 1 and procs[0].poll() is not None
+
+
+def _files(folder: Path) -> dict[Path, bytes]:
+    return {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()}

@@ -236,6 +236,29 @@ def test_half_the_planning_margin_passes_solve_but_is_not_planned(egg_hand, fiel
     assert at_margin.margin_reason() is None and _kept(stand_in_solution(at_margin))
 
 
+@pytest.mark.parametrize("field", ["min_clearance", "finger_clearance", "error", "pad_angle"])
+def test_a_margin_reason_tells_its_number_from_its_limit(egg_hand, field):
+    """Just past a planning margin, the message's two numbers differ (not "0.12 mm, less than 0.12 mm")."""
+    import dataclasses
+    import re
+
+    from handpose.tolerances import tol
+
+    clear = tol.plan_clearance * egg_hand.tip_radius
+    if field in ("min_clearance", "finger_clearance"):
+        hand = dataclasses.replace(egg_hand, **{field: clear * (1 - 1e-5)})
+    else:
+        if field == "error":
+            limit = tol.ik_position - tol.plan_reach
+        else:
+            limit = egg_hand.model.spec.pad_cone - tol.plan_pad
+        tips = list(egg_hand.fingertips)
+        tips[1] = dataclasses.replace(tips[1], **{field: limit * (1 + 1e-5)})
+        hand = dataclasses.replace(egg_hand, fingertips=tuple(tips))
+    found, limit_text = re.findall(r"(\d[\d.e+-]*) (?:mm|deg)", hand.margin_reason())
+    assert found != limit_text, hand.margin_reason()
+
+
 def stand_in_solution(hand):
     """A stand-in solution carrying only what the plan's keep rule reads."""
     from types import SimpleNamespace

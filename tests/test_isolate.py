@@ -49,3 +49,60 @@ def test_the_child_prints_do_not_corrupt_the_answers(child):
     """A function that prints to stdout still returns its value (prints go to stderr)."""
     assert child.call(print, "noise") is None
     assert child.call(divmod, 9, 4) == (2, 1)
+
+
+class _TwoArguments(Exception):
+    """An exception that pickles but cannot be rebuilt from its args (pickle calls cls(*args))."""
+
+    def __init__(self, a: int, b: int):
+        super().__init__(f"{a} and {b}")
+
+
+def _raise_two_arguments() -> None:
+    raise _TwoArguments(1, 2)
+
+
+def test_an_error_that_cannot_be_unpickled_comes_back_as_its_name_and_message(monkeypatch):
+    """The caller gets RuntimeError('Type: message'), not a TypeError from unpickling; the child lives."""
+    from .conftest import ROOT
+
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))  # the child imports this test module
+    c = Child()
+    try:
+        with pytest.raises(RuntimeError, match="_TwoArguments: 1 and 2"):
+            c.call(_raise_two_arguments, timeout=60)
+        assert c.call(abs, -3) == 3
+    finally:
+        c.close()
+
+
+def test_handpose_errors_come_back_from_the_child_with_their_attributes(child):
+    """UnknownName (three arguments) and MeshError (its path) survive the trip from the child."""
+    from handpose.exceptions import UnknownName
+    from handpose.objects import load_object
+
+    with pytest.raises(UnknownName) as info:
+        child.call(load_object, "no_such_object", timeout=60)
+    assert info.value.kind == "object" and info.value.name == "no_such_object" and "box" in info.value.known
+
+
+@pytest.mark.parametrize(
+    "err",
+    [
+        "UnknownName('hand', 'alegro', ['allegro_right'])",
+        "MeshError('cannot read', '/x.stl')",
+        "ContactError('collinear', (0, 2))",
+        "InputError('bad')",
+        "Expired(1.5)",
+        "Died(-9)",
+    ],
+)
+def test_errors_pickle_with_their_attributes(err):
+    """Every error a child can send back is rebuilt equal: same type, message and attributes."""
+    import pickle
+
+    from handpose import exceptions
+
+    made = eval(err, {**vars(exceptions), "Expired": Expired, "Died": Died})  # noqa: S307
+    back = pickle.loads(pickle.dumps(made))
+    assert type(back) is type(made) and str(back) == str(made) and vars(back) == vars(made)

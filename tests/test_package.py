@@ -23,6 +23,24 @@ def test_all_is_sorted_and_every_name_resolves():
         assert getattr(handpose, name) is not None
 
 
+def test_a_module_with_all_exports_every_public_function_and_class():
+    """`from handpose.planner import *` gives plan: each __all__ lists the module's own API too."""
+    import importlib
+    import inspect
+
+    for name in ("planner",):
+        module = importlib.import_module(f"handpose.{name}")
+        own = {
+            n
+            for n, v in vars(module).items()
+            if not n.startswith("_")
+            and (inspect.isfunction(v) or inspect.isclass(v))
+            and v.__module__ == module.__name__
+        }
+        assert own <= set(module.__all__), (name, own - set(module.__all__))
+        assert all(hasattr(module, n) for n in module.__all__)
+
+
 def test_import_is_lazy():
     """`import handpose` loads neither trimesh, Pinocchio, scipy, meshcat nor matplotlib."""
     code = (

@@ -343,8 +343,9 @@ def test_without_a_hand_the_hand_stages_are_not_evaluated(box_plan, tmp_path):
 def test_a_frictionless_plan_says_what_it_sampled_and_why_fewer(tmp_path):
     """mu 0: 280 of 400 sampled, the note says the rest refine around grasps that hold and none did.
 
-    The reason states what was measured (candidates, screened postures, mu, margin, squeeze)
-    and gives no advice to the frictionless question.
+    The reason states what was measured (candidates, screened postures, mu, squeeze: a margin
+    changes nothing at mu 0, so it is not named, as in a solve's reason) and gives no advice
+    to the frictionless question.
     """
     r = run_cli("plan", "--object", "box", "--mu", "0", "--json", "-")
     assert r.returncode == 3, r.stderr
@@ -355,7 +356,7 @@ def test_a_frictionless_plan_says_what_it_sampled_and_why_fewer(tmp_path):
         "candidate holds the object at any screened posture"
     ]
     assert "none of the 280 candidate contact sets holds the object at any of the 64 screened postures " \
-        "with mu 0, margin 2 and squeeze 2.943 N" in doc["reason"]
+        "with mu 0 and squeeze 2.943 N: frictionless contacts push only along their normals" in doc["reason"]
     assert "larger mu" not in doc["reason"] and "frictionless contacts push only" in doc["reason"]
     text = run_cli("plan", "--object", "box", "--mu", "0").stdout
     assert "sampled 280 of 400 asked for" in text and "note      120 of the 400" in text

@@ -49,8 +49,13 @@ class LocalProcessCluster:
         self.dashboard = self.scheduler.dashboard_link
         self.procs: list[Any] = []
         self.restarts = 0
-        for _ in range(n):
-            self.procs.append(self._start())
+        try:
+            for _ in range(n):
+                self.procs.append(self._start())
+        except BaseException:  # a worker that cannot start: nothing is left running
+            self.kill_workers()
+            self.close()
+            raise
 
     def _start(self) -> Any:
         env = dict(os.environ, DASK_LOGGING__DISTRIBUTED="error")

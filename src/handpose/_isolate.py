@@ -41,6 +41,9 @@ class Expired(Exception):
         super().__init__(f"no answer within {seconds:.3g} s")
         self.seconds = seconds
 
+    def __reduce__(self) -> tuple:
+        return type(self), (self.seconds,)
+
 
 class Died(Exception):
     """The child ended without an answer (a crash, a signal, the OOM killer).
@@ -53,6 +56,9 @@ class Died(Exception):
         how = f"signal {-returncode}" if returncode is not None and returncode < 0 else f"exit {returncode}"
         super().__init__(f"the child process ended ({how}) without an answer")
         self.returncode = returncode
+
+    def __reduce__(self) -> tuple:
+        return type(self), (self.returncode,)
 
 
 def _send(fh: Any, obj: Any) -> None:
@@ -216,11 +222,20 @@ def _serve() -> None:
                 value = fn(*args)
             reply: tuple[str, Any] = ("ok", value)
         except BaseException as err:  # noqa: BLE001 - every failure goes back to the caller
-            reply = ("error", err)
+            reply = ("error", _portable(err))
         try:
             _send(channel, reply)
         except (pickle.PicklingError, TypeError, AttributeError) as err:
             _send(channel, ("error", RuntimeError(f"{type(reply[1]).__name__}: {reply[1]} ({err})")))
+
+
+def _portable(err: BaseException) -> BaseException:
+    """The error itself if it survives pickling both ways, else its type's name and message."""
+    try:
+        pickle.loads(pickle.dumps(err, protocol=pickle.HIGHEST_PROTOCOL))
+    except Exception:  # noqa: BLE001 - e.g. an __init__ that pickle's reconstruction cannot call
+        return RuntimeError(f"{type(err).__name__}: {err}")
+    return err
 
 
 if __name__ == "__main__":

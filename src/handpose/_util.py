@@ -9,6 +9,10 @@ from typing import Any
 import numpy as np
 
 from .exceptions import InputError, NumericalError
+from .tolerances import tol
+
+# what a grasp without friction cannot do, in the words of every "no grasp" message
+FRICTIONLESS_NOTE = "frictionless contacts push only along their normals"
 
 
 def readonly(a: Any) -> np.ndarray:
@@ -45,6 +49,11 @@ def mu_text(mu: Any) -> str:
     if np.all(values == values[0]):
         return f"{values[0]:g}"
     return "[" + ", ".join(f"{m:g}" for m in values) + "]"
+
+
+def frictionless(mu: Any) -> bool:
+    """Whether every friction coefficient is below ``tol.mu_zero`` (no friction cone at all)."""
+    return not np.any(np.atleast_1d(np.asarray(mu, dtype=float)) >= tol.mu_zero)
 
 
 def distinct(value: float, limit: float, digits: int = 3) -> tuple[str, str]:

@@ -31,6 +31,7 @@ per core by default, or an existing cluster (``--scheduler``).
 from __future__ import annotations
 
 import asyncio
+import atexit
 import csv
 import dataclasses
 import hashlib
@@ -51,7 +52,7 @@ import numpy as np
 
 from . import inputs
 from .exceptions import HandposeWarning, InputError, OutputError
-from .inputs import DEFAULT_DENSITY, DEFAULT_GRAVITY, DEFAULT_TIMEOUT
+from .inputs import DEFAULT_GRAVITY, DEFAULT_TIMEOUT
 from .objects import MESH_SUFFIXES
 
 TIMEOUT_GRACE = 0.25  # [s] a plan past its deadline has this long to stop itself before it is killed
@@ -72,9 +73,9 @@ class Job:
         path: the mesh file, resolved and absolute.
         sha256: hex digest of the file's bytes, or None when it cannot be read (the object
             becomes a ``load_error`` row).
-        scale: mesh units -> metres, or None for 1.
-        mass: [kg] or None.
-        density: [kg/m^3] or None.
+        scale: mesh units -> metres.
+        mass: [kg], or None when the mass follows from the density.
+        density: [kg/m^3], or None when a mass is given.
         line: the CSV line it came from (None for a folder), for messages.
     """
 
@@ -151,6 +152,7 @@ class Settings:
             check_gravity,
             check_margin,
             check_min_normal,
+            check_mu,
             check_plan_counts,
             default_candidates,
             parse_mu,
@@ -161,6 +163,7 @@ class Settings:
 
         hand = "none" if self.hand in (None, "none") else str(self.hand)
         mu = parse_mu(DEFAULT_MU if self.mu is None else self.mu)
+        check_mu(mu, 3)  # as plan() does: its contact sets are triples
         if isinstance(mu, tuple) and len(set(mu)) == 1:
             mu = mu[0]
         margin = check_margin(DEFAULT_MARGIN if self.margin is None else self.margin)
@@ -248,8 +251,21 @@ def _file_sha256(path: Path) -> str | None:
 def make_job(
     obj: str, path: str | os.PathLike[str], scale: Any, mass: Any, density: Any, line: int | None = None
 ) -> Job:
-    """A job for the mesh at ``path`` (resolved, its bytes hashed)."""
+    """A job for the mesh at ``path`` (resolved, its bytes hashed).
+
+    The scale and mass are written as they will be used (scale None is 1; the mass or the
+    density by :func:`handpose.inputs.mass_rule`), so that rows meaning the same object are
+    one object; values that break the rule are kept as given (the object's ``input_error``).
+    """
     full = Path(path).expanduser().resolve()
+    if scale is None:
+        scale = 1.0
+    try:
+        rule = inputs.mass_rule(mass, density)
+    except InputError:
+        pass
+    else:
+        mass, density = rule.mass, rule.density
     return Job(obj, str(full), _file_sha256(full), scale, mass, density, line)
 
 
@@ -463,6 +479,18 @@ def _give_back(child: Any, settings: Settings) -> None:
         _IDLE.setdefault((settings.hand, settings.check), []).append(child)
 
 
+def close_idle() -> None:
+    """Stop this process's warm planning children (at the end of a run, and at exit)."""
+    with _IDLE_LOCK:
+        children = [c for idle in _IDLE.values() for c in idle]
+        _IDLE.clear()
+    for child in children:
+        child.close()
+
+
+atexit.register(close_idle)  # a Dask worker's children too, when it exits
+
+
 def run_job(job: Job, settings: Settings, task: Task | None = None) -> list[dict[str, Any]]:
     """Plan one object; return its rows (one per grasp, or one describing the failure).
 
@@ -472,14 +500,18 @@ def run_job(job: Job, settings: Settings, task: Task | None = None) -> list[dict
     """
     from ._isolate import Died, Expired
 
-    settings = settings.checked()
-    task = make_task(job, settings) if task is None else task
+    if task is None:  # a direct call (run_batch passes its checked settings and the task)
+        settings = settings.checked()
+        task = make_task(job, settings)
     child = _borrow(settings)
     try:
         child.start()  # its start-up is not the object's time
-    except (Died, Expired) as err:
+    except Exception as err:  # noqa: BLE001 - a child that cannot start is this object's error row
         child.kill()
         return [_failure(task, settings, "error", f"the planning process did not start: {err}", None)]
+    except BaseException:
+        child.kill()
+        raise
     start = time.perf_counter()
     try:
         rows = child.call(_plan_rows, task, settings, timeout=settings.timeout + TIMEOUT_GRACE)
@@ -487,6 +519,9 @@ def run_job(job: Job, settings: Settings, task: Task | None = None) -> list[dict
         rows = [_failure(task, settings, "timeout", f"no result within {settings.timeout:g} s", None)]
     except Died as err:
         rows = [_failure(task, settings, "error", f"{err} (a crash, or out of memory)", None)]
+    except BaseException:  # Ctrl-C, or a fault of this side: the child is not left running
+        child.kill()
+        raise
     else:
         _give_back(child, settings)
     seconds = time.perf_counter() - start
@@ -547,13 +582,8 @@ def _base(task: Task, obj: Any) -> dict[str, Any]:
     row.update(key=task.key, object=job.object, path=job.path, sha256=job.sha256, seed=task.seed)
     if obj is not None:
         row.update(scale=float(obj.scale), mass=float(obj.mass), density=float(obj.density))
-    else:  # not loaded: what would have been used
-        default_density = DEFAULT_DENSITY if job.mass is None and job.density is None else None
-        row.update(
-            scale=1.0 if job.scale is None else job.scale,
-            mass=job.mass,
-            density=default_density if job.density is None else job.density,
-        )
+    else:  # not loaded: what would have been used (make_job resolved the defaults)
+        row.update(scale=job.scale, mass=job.mass, density=job.density)
     return row
 
 
@@ -650,6 +680,50 @@ COLUMNS = (
 def parts_folder(out: Path) -> Path:
     """Where the parts of an output live: ``RESULTS.parquet.parts/`` beside it."""
     return out.with_name(out.name + ".parts")
+
+
+def check_out(
+    out: str | os.PathLike[str], jobs: list[Job], source: str | os.PathLike[str] | None = None
+) -> Path:
+    """Refuse an output that would replace an input or a file that is not a results table.
+
+    Args:
+        out: the results table to write.
+        jobs: the objects: ``out`` must be none of their meshes.
+        source: the batch's INPUT (the CSV, or the folder: no mesh inside it is written).
+
+    Raises:
+        OutputError: ``out`` is the input list or an object's mesh, a mesh inside the input
+            folder, not a ``.parquet`` file, or an existing file that is not Parquet.
+    """
+    out = Path(out)
+    full = out.expanduser().resolve()
+    what = f"cannot write the table '{out}'"
+    for job in jobs:
+        if full == Path(job.path):
+            raise OutputError(f"{what}: it is the mesh of the object '{job.object}'; choose another --out")
+    if source is not None:
+        src = Path(source).expanduser().resolve()
+        if full == src:
+            raise OutputError(f"{what}: it is the batch's input; choose another --out")
+        if src.is_dir() and full.is_relative_to(src) and full.suffix.lower() in MESH_SUFFIXES:
+            raise OutputError(f"{what}: it would be a mesh inside the input folder '{source}'")
+    if out.suffix.lower() != ".parquet":
+        raise OutputError(f"{what}: the table is Parquet, so --out needs a .parquet file name")
+    if out.exists() or out.is_symlink():
+        parquet = False
+        if out.is_file():  # never open a pipe or a device
+            try:
+                with open(out, "rb") as fh:
+                    parquet = fh.read(4) == b"PAR1"
+            except OSError:
+                pass
+        if not parquet:
+            raise OutputError(
+                f"{what}: it exists and is not a Parquet file, so it is not replaced; "
+                "remove it or choose another --out"
+            )
+    return out
 
 
 def _settings_json(settings: Settings) -> str:
@@ -785,7 +859,7 @@ def run_batch(
     require_module("pyarrow.parquet", "handpose batch", "batch")
     if not (workers == 0 and scheduler is None):
         require_module("dask.distributed", "handpose batch", "batch")
-    out = Path(out)
+    out = check_out(out, jobs)
     folder = parts_folder(out)
     if not out.parent.is_dir():
         raise OutputError(f"cannot write '{out}': directory '{out.parent}' does not exist")
@@ -830,8 +904,11 @@ def run_batch(
             progress(summary.computed, total, time.perf_counter() - start)
 
     if workers == 0 and scheduler is None:
-        for task in todo:
-            finished(task, run_job(task.job, settings, task))
+        try:
+            for task in todo:
+                finished(task, run_job(task.job, settings, task))
+        finally:
+            close_idle()
     elif todo:
         _run_dask(todo, settings, finished, workers, scheduler, announce, summary)
     summary.rows, summary.failed = _assemble(tasks, folder, out, settings)
@@ -858,22 +935,23 @@ def _run_dask(
 ) -> None:
     from dask.distributed import Client, wait
 
-    cluster = None
-    if scheduler is None:
-        n = workers or os.cpu_count() or 1
-        from ._cluster import LocalProcessCluster
-
-        cluster = LocalProcessCluster(n)
-        summary.dashboard = cluster.dashboard
-        if announce is not None:
-            announce(cluster.dashboard)
-        client = Client(cluster.address)
-    else:
-        try:
-            client = Client(scheduler, timeout=30)
-        except OSError as err:
-            raise InputError(f"cannot reach the Dask scheduler at '{scheduler}': {err}") from err
+    cluster: Any = None
+    client: Any = None
     try:
+        if scheduler is None:
+            n = workers or os.cpu_count() or 1
+            from ._cluster import LocalProcessCluster
+
+            cluster = LocalProcessCluster(n)
+            summary.dashboard = cluster.dashboard
+            if announce is not None:
+                announce(cluster.dashboard)
+            client = Client(cluster.address)
+        else:
+            try:
+                client = Client(scheduler, timeout=30)
+            except OSError as err:
+                raise InputError(f"cannot reach the Dask scheduler at '{scheduler}': {err}") from err
         n_workers = len(client.scheduler_info().get("workers", {})) if cluster is None else cluster.n
         limit = IN_FLIGHT_PER_WORKER * max(1, n_workers or workers or 1)
         queue = iter(todo)
@@ -910,7 +988,8 @@ def _run_dask(
     finally:
         if cluster is not None:
             cluster.kill_workers()  # first: nothing waits for a task to end
-        client.close(timeout=5)
+        if client is not None:
+            client.close(timeout=5)
         if cluster is not None:
             cluster.close()
 

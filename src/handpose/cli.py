@@ -428,17 +428,13 @@ def _progress_bar() -> Any:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    from ._util import require_module
-    from .batch import DEFAULT_TIMEOUT, Settings, progress_bar, read_input, run_batch
+    from .batch import DEFAULT_TIMEOUT, Settings, check_out, progress_bar, read_input, run_batch
     from .exceptions import InputError
     from .inputs import DEFAULT_GRAVITY, DEFAULT_TOP, DEFAULT_TORQUE_LIMITS, parse_mu
 
     # every run-wide value is checked before any work (a bad one in a CSV row is its row's error)
     if args.workers is not None and args.workers < 0:
         raise InputError(f"--workers must be 0 or more, got {args.workers}")
-    require_module("pyarrow.parquet", "handpose batch", "batch")
-    if not (args.workers == 0 and args.scheduler is None):
-        require_module("dask.distributed", "handpose batch", "batch")
     settings = Settings(
         hand=args.hand or "none",
         mu=None if args.mu is None else parse_mu(args.mu),
@@ -454,6 +450,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     ).checked()
     _check_output(args.out, "the table")
     jobs = read_input(args.input, scale=args.scale, mass=args.mass, density=args.density)
+    check_out(args.out, jobs, args.input)
     show = not args.quiet
 
     def announce(link: str) -> None:

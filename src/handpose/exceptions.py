@@ -29,6 +29,9 @@ class MeshError(HandposeError):
         super().__init__(message)
         self.path = path
 
+    def __reduce__(self) -> tuple:  # pickled with its attributes (from a child process)
+        return type(self), (self.args[0], self.path)
+
 
 class ContactError(HandposeError):
     """The contact points do not define a grasp (too few, collinear, coincident, far away).
@@ -40,6 +43,9 @@ class ContactError(HandposeError):
     def __init__(self, message: str, indices: tuple[int, ...] = ()):
         super().__init__(message)
         self.indices = tuple(indices)
+
+    def __reduce__(self) -> tuple:
+        return type(self), (self.args[0], self.indices)
 
 
 class UnknownName(HandposeError, KeyError):
@@ -58,6 +64,9 @@ class UnknownName(HandposeError, KeyError):
 
     def __str__(self) -> str:  # KeyError would quote the message
         return str(self.args[0])
+
+    def __reduce__(self) -> tuple:
+        return type(self), (self.kind, self.name, self.known)
 
 
 class OutputError(HandposeError):

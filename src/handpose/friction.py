@@ -55,7 +55,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import _socp
-from ._util import mu_text, readonly, require_finite
+from ._util import FRICTIONLESS_NOTE, frictionless, mu_text, readonly, require_finite
 from .exceptions import HandposeWarning, NumericalError
 from .grasp import Grasp, internal_force_basis
 from .inputs import DEFAULT_GRAVITY, check_angles, check_gravity, check_mu, margins
@@ -948,18 +948,18 @@ def _infeasible_reason(model: FrictionModel, margin: float) -> str:
             "no gravity direction can be held: contacts with mu = 0 transmit only normal forces, "
             "and those cannot balance both the weight and its torque here"
         )
-    frictionless = not np.any(model.mu_plan > 0)
-    asked = [f"margin {model.margin:g}"] if model.margin > 1 and not frictionless else []
+    none = frictionless(model.mu)
+    asked = [f"margin {model.margin:g}"] if model.margin > 1 and not none else []
     asked += [f"min_normal {model.min_normal:g} N"] if model.fn > 0 else []
     planned = f" planned with {' and '.join(asked)}" if asked else ""
-    what = "pull" if frictionless else "pull or slip"
+    what = "pull" if none else "pull or slip"
     text = (
         f"no gravity direction can be held with mu = {mu_text(model.mu)}{planned}: at every posture some "
         f"contact would have to {what} (best friction-cone margin {max(margin, 0.0):.3g} x Mg, it must "
         f"exceed {tol.cone_margin:g})"
     )
-    if frictionless:  # a frictionless question is a fair one: the answer is information, not advice
-        return text + "; frictionless contacts push only along their normals"
+    if none:  # a frictionless question is a fair one: the answer is information, not advice
+        return f"{text}; {FRICTIONLESS_NOTE}"
     return text + "; more friction, a smaller margin or other contacts are needed"
 
 

@@ -192,29 +192,21 @@ class HandResult:
             return self.reason
         clear = tol.plan_clearance * self.tip_radius
         if self.min_clearance is not None and self.min_clearance < clear:
-            return (
-                f"a link is {self.min_clearance * 1000:.3g} mm from the object, less than the planning "
-                f"margin {clear * 1000:.3g} mm"
-            )
+            found, limit = distinct(self.min_clearance * 1000, clear * 1000)
+            return f"a link is {found} mm from the object, less than the planning margin {limit} mm"
         if self.finger_clearance is not None and self.finger_clearance < clear:
-            return (
-                f"two fingers are {self.finger_clearance * 1000:.3g} mm apart, less than the planning "
-                f"margin {clear * 1000:.3g} mm"
-            )
+            found, limit = distinct(self.finger_clearance * 1000, clear * 1000)
+            return f"two fingers are {found} mm apart, less than the planning margin {limit} mm"
         reach = tol.ik_position - tol.plan_reach
         worst = max((f.error for f in self.fingertips), default=0.0)
         if worst > reach:
-            return (
-                f"a fingertip is {worst * 1000:.3g} mm from its contact, more than the planning limit "
-                f"{reach * 1000:.3g} mm"
-            )
+            found, limit = distinct(worst * 1000, reach * 1000)
+            return f"a fingertip is {found} mm from its contact, more than the planning limit {limit} mm"
         cone = self.model.spec.pad_cone - tol.plan_pad
         pad = max((f.pad_angle for f in self.fingertips), default=0.0)
         if pad > cone:
-            return (
-                f"a contact is {math.degrees(pad):.3g} deg off its pad's axis, more than the planning limit "
-                f"{math.degrees(cone):.3g} deg"
-            )
+            found, limit = distinct(math.degrees(pad), math.degrees(cone))
+            return f"a contact is {found} deg off its pad's axis, more than the planning limit {limit} deg"
         return None
 
     @property

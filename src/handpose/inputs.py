@@ -52,8 +52,9 @@ CONTACTS = (3, 64)  # number of contacts
 MARGIN = (1.0, 100.0)  # friction safety factor S
 MIN_NORMAL_WEIGHTS = (0.0, 1000.0)  # [Mg] the squeeze FN, in object weights
 # a plan's candidate contact sets: about 30 ms each, so 1e5 is about an hour. The screen runs in
-# chunks, so memory hardly grows with the count (a peak of 78, 89, 92 MB for 400, 1600, 6400
-# candidates in chunks of 128; 10 million unchunked needed 7.4 GiB and died)
+# chunks of planner.SCREEN_CHUNK = 1024, so memory hardly grows with the count (peak RSS of a
+# box's plan: 228 MB for 400 candidates, one chunk, and 255 MB for 1600, two; 78, 89, 92 MB
+# for 400, 1600, 6400 were measured with chunks of 128; 10 million unchunked needed 7.4 GiB)
 CANDIDATES = (1, 100_000)
 TOP = (1, 1000)  # grasps a plan returns
 SEED = (0, 2**63 - 1)

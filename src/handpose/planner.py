@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from ._util import mu_text
+from ._util import FRICTIONLESS_NOTE, frictionless, mu_text
 from .exceptions import InputError
 from .inputs import (
     DEFAULT_CANDIDATES,
@@ -56,7 +56,8 @@ from .objects import RigidObject
 from .scene import Scene
 from .tolerances import tol
 
-__all__ = ["DEFAULT_CANDIDATES", "DEFAULT_TOP", "default_candidates"]  # re-exported from inputs.py
+# its API, and three names re-exported from inputs.py
+__all__ = ["DEFAULT_CANDIDATES", "DEFAULT_TOP", "Plan", "Reach", "default_candidates", "hand_reach", "plan"]
 COARSE_DIRECTIONS = 64  # postures of the screen
 RANDOM_SHARE = 0.3  # fully random triples among the first samples ...
 CLUSTER_SHARE = 0.2  # ... three fingers on one side (resting on them) ...; the rest oppose
@@ -227,7 +228,7 @@ class _Surface:
             rate = d[block] @ self.normals.T  # (rows, F)
             room = self.offsets[None] - p[block] @ self.normals.T
             with np.errstate(divide="ignore", invalid="ignore"):
-                t = np.where(rate > 1e-12, room / rate, np.inf)
+                t = np.where(rate > tol.ray_exit, room / rate, np.inf)
             j[block] = np.argmin(t, axis=1)
             tj[block] = t[np.arange(len(t)), j[block]]
         return p + tj[:, None] * d, self.normals[j]
@@ -625,13 +626,15 @@ def _grasp(obj: RigidObject, points: np.ndarray, build_grasp: Any) -> Any:
 def _no_grasp_reason(stages: dict[str, Any], settings: dict[str, Any], hand: str | None, check: bool) -> str:
     if stages["feasible"] == 0:
         mu = np.atleast_1d(np.asarray(settings["mu"], dtype=float))
-        asked = f"mu {mu_text(mu)}, margin {settings['margin']:g} and squeeze {settings['min_normal']:.4g} N"
+        none = frictionless(mu)  # then a margin changes nothing, and is not named
+        margin = "" if none else f", margin {settings['margin']:g}"
+        asked = f"mu {mu_text(mu)}{margin} and squeeze {settings['min_normal']:.4g} N"
         text = (
             f"none of the {stages['sampled']} candidate contact sets holds the object at any of the "
             f"{COARSE_DIRECTIONS} screened postures with {asked}"
         )
-        if not np.any(mu >= tol.mu_zero):  # a frictionless question is a fair one: say what it means
-            return text + ": frictionless contacts push only along their normals"
+        if none:  # a frictionless question is a fair one: say what it means
+            return f"{text}: {FRICTIONLESS_NOTE}"
         return text + ": a larger mu or a smaller margin would widen the friction cones"
     if hand is not None and stages["reachable"] == 0:
         return f"the hand '{hand}' reaches none of the {stages['exact']} best contact sets"

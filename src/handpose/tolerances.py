@@ -34,6 +34,9 @@ class Tolerances:
         off_surface: distance from the hull, as a fraction of the object size, above which
             a requested point counts as outside it (its normal is then the direction from
             the surface to the point).
+        ray_exit: cosine between a unit ray and a hull facet's outward normal above which
+            the ray can leave the hull through that facet (at or below: the ray runs along
+            the facet's plane or enters through it, and that facet is not its exit).
         merge: distance, as a fraction of the mesh's extent, below which two vertices are
             one (trimesh merges at an absolute 1e-8 in the file's units otherwise).
         degenerate_facet: area, as a fraction of size**2, below which a hull facet is
@@ -85,6 +88,7 @@ class Tolerances:
     on_edge: float = 1e-9
     on_surface: float = 1e-12
     off_surface: float = 1e-6
+    ray_exit: float = 1e-12
     merge: float = 1e-9
     degenerate_facet: float = 1e-14
     flat: float = 1e-9
