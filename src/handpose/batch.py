@@ -76,6 +76,7 @@ class Settings:
     mu: Any = None
     margin: float | None = None
     min_normal: float | None = None
+    push: float | None = None
     top: int = 5
     candidates: int = 400
     seed: int = 0
@@ -189,6 +190,7 @@ def run_job(job: Job, settings: Settings) -> list[dict[str, Any]]:
         mu=settings.mu,
         margin=settings.margin,
         min_normal=settings.min_normal,
+        push=settings.push,
         gravity=settings.gravity,
         title=job.object,
     )
@@ -261,6 +263,10 @@ def _grasp_row(job: Job, rank: int, sol: Any, seconds: float) -> dict[str, Any]:
         friction_usage=None if fr is None else np.asarray(fr.friction_usage, dtype=float).tolist(),
         margin=None if fr is None else float(fr.margin),
         min_normal=None if fr is None else float(fr.min_normal),
+        push=None if fr is None else float(fr.push),
+        response=None if fr is None else fr.response,
+        push_capacity=None if fr is None or fr.push_capacity is None else float(fr.push_capacity),
+        worst_usage=None if fr is None else np.asarray(fr.worst_usage, dtype=float).tolist(),
         hand=None if hand is None else hand.name,
         joints=None if hand is None else [(k, float(v)) for k, v in hand.joints.items()],
         base_pose=None if hand is None else _rows(hand.base_pose),
@@ -299,6 +305,10 @@ def schema() -> Any:
             ("friction_usage", pa.list_(f64)),
             ("margin", f64),
             ("min_normal", f64),
+            ("push", f64),
+            ("response", pa.string()),
+            ("push_capacity", f64),
+            ("worst_usage", pa.list_(f64)),
             ("hand", pa.string()),
             ("joints", pa.map_(pa.string(), f64)),
             ("base_pose", matrix),
@@ -311,7 +321,7 @@ def schema() -> Any:
 
 COLUMNS = (
     "key object scale mass density seed status error rank cost phi theta rotation gravity_direction "
-    "contacts normals forces normal_forces friction_usage margin min_normal hand joints base_pose "
+    "contacts normals forces normal_forces friction_usage margin min_normal push response push_capacity worst_usage hand joints base_pose "
     "torque_ok check_ok seconds"
 ).split()
 

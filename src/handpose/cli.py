@@ -91,7 +91,14 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
         "--min-normal",
         type=float,
         metavar="FN",
-        help="every contact pushes at least FN newtons: a squeeze (with --mu)",
+        help="every contact pushes at least FN newtons: a squeeze (with --mu; default 0)",
+    )
+    p.add_argument(
+        "--push",
+        type=float,
+        metavar="P",
+        help="the forces also hold pushes of P M g at the COM along the six world axes (with --mu; "
+        "default 0.3, 0: none)",
     )
     p.add_argument(
         "--torque-limits",
@@ -194,7 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
     batch.add_argument("--hand", metavar="NAME|none", help="hand to realize the grasps (default none)")
     batch.add_argument("--mu", metavar="MU", help="friction coefficient (default 0.5)")
     batch.add_argument("--margin", type=float, metavar="S", help="friction safety factor (default 2)")
-    batch.add_argument("--min-normal", type=float, metavar="FN", help="squeeze [N] (default M g)")
+    batch.add_argument("--min-normal", type=float, metavar="FN", help="squeeze [N] (default 0)")
+    batch.add_argument("--push", type=float, metavar="P", help="pushes to hold [Mg] (default 0.3)")
     batch.add_argument("--gravity", type=float, metavar="G", help="gravity [m/s^2] (default 9.81)")
     batch.add_argument("--top", type=int, default=None, metavar="K", help="grasps per object (default 5)")
     batch.add_argument(
@@ -252,6 +260,7 @@ def _scene_from_args(args: argparse.Namespace) -> Any:
         mu=mu,
         margin=args.margin,
         min_normal=args.min_normal,
+        push=args.push,
         torque_limits=args.torque_limits,
         hand=args.hand,
         title=args.title,
@@ -384,6 +393,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         mu=None if args.mu is None else parse_mu(args.mu),
         margin=args.margin,
         min_normal=args.min_normal,
+        push=args.push,
         top=top,
         candidates=candidates,
         seed=seed,

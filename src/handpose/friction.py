@@ -54,7 +54,7 @@ from . import _socp
 from ._util import mu_text, readonly, require_finite
 from .exceptions import NumericalError
 from .grasp import Grasp, internal_force_basis
-from .inputs import DEFAULT_GRAVITY, check_angles, check_gravity, check_mu, number
+from .inputs import DEFAULT_GRAVITY, PUSH, check_angles, check_gravity, check_mu, number
 from .posture import PostureResult, angles_of, closed_form_direction, direction_from_angles, rotation_to_world
 from .tolerances import tol
 
@@ -93,6 +93,13 @@ class FrictionDetails:
         friction_usage: (n,) ``|f_t| / (mu f_n)`` of each contact: at most 1 / S by plan,
             1 means on the point of slipping (None when not feasible).
         reason: why no posture is feasible, or None.
+        push: P [Mg]: the forces were planned to hold pushes of P M g along the six world
+            axes (0: no pushes).
+        response: how a push changes the forces: ``"min_norm"``, the minimum-norm response.
+        push_capacity: the largest push [Mg] the planned forces hold in the model
+            (:meth:`FrictionModel.push_capacity`), or None.
+        worst_usage: (n,) each contact's largest friction usage at rest and under the
+            pushes, or None.
     """
 
     mu: np.ndarray
@@ -106,6 +113,10 @@ class FrictionDetails:
     normal_forces: np.ndarray | None
     friction_usage: np.ndarray | None
     reason: str | None = None
+    push: float = 0.0
+    response: str = "min_norm"
+    push_capacity: float | None = None
+    worst_usage: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         require_finite(
@@ -113,6 +124,8 @@ class FrictionDetails:
             normal_forces=self.normal_forces,
             friction_usage=self.friction_usage,
             angle_to_frictionless=self.angle_to_frictionless,
+            push_capacity=self.push_capacity,
+            worst_usage=self.worst_usage,
         )
 
 
@@ -159,18 +172,70 @@ def check_min_normal(value: Any, weight: float) -> float:
     return number("min_normal", value, (0.0, MIN_NORMAL_WEIGHTS * weight), "N")
 
 
+def check_push(value: Any) -> float:
+    """Return a push P [Mg] within :data:`handpose.inputs.PUSH`."""
+    return number("push", value, PUSH, "Mg")
+
+
 @dataclass(frozen=True)
 class _Rows:
-    """Constraint rows ``s = Su u + Sy y + s0`` in a product of cones ``dims``."""
+    """Constraint rows ``s = Su u + Sy y + s0 + Sd d_k(u)`` in a product of cones ``dims``.
+
+    ``d_k(u)`` is the push of the row's disturbed state (``slot`` k, 0-5), P times a world
+    axis in the mesh frame (:func:`push_vectors`); rest rows have ``Sd = 0``.
+    """
 
     Su: np.ndarray
     Sy: np.ndarray
     s0: np.ndarray
     dims: np.ndarray
+    Sd: np.ndarray | None = None
+    slot: np.ndarray | None = None
+    push: float = 0.0
+    rest: int = 0  # rows of the rest state (the first ones); the disturbed states follow
+    rest_cones: int = 0  # cones of the rest state
+
+    def disturbed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The disturbed states' rows (Su, Sy, s0, dims), without their pushes."""
+        r = self.rest
+        return self.Su[r:], self.Sy[r:], self.s0[r:], self.dims[self.rest_cones :]
+
+    def push_offsets(self, u: np.ndarray) -> np.ndarray:
+        """(m - rest,) the pushes' share of the disturbed rows at one push direction u."""
+        D = push_vectors(u[None], self.push)[0]
+        r = self.rest
+        return np.einsum("mj,mj->m", D[self.slot[r:]], self.Sd[r:])
 
     def h(self, U: np.ndarray) -> np.ndarray:
         """(B, m) the rows' values at y = 0 for push directions U (B, 3)."""
-        return U @ self.Su.T + self.s0
+        H = U @ self.Su.T + self.s0
+        if self.Sd is not None:
+            D = push_vectors(U, self.push)  # (B, 6, 3)
+            H += np.einsum("bmj,mj->bm", D[:, self.slot], self.Sd)
+        return H
+
+
+def push_vectors(U: np.ndarray, push: float) -> np.ndarray:
+    """(B, 6, 3) the pushes ``+-P`` times each world axis (x, y, z), in the mesh frame.
+
+    The world axes at push direction u are the rows of :func:`rotation_to_world` (the
+    smallest turn taking u to +Z, the rotation handpose reports and the check applies):
+    ``R = I + [v]x + [v]x^2 / (1 + c)`` with ``v = u x Z``, ``c = u_z``. Near u = -Z, where
+    that turn is undefined, the rows come from :func:`rotation_to_world` itself.
+    """
+    U = np.atleast_2d(np.asarray(U, dtype=float))
+    U = U / np.linalg.norm(U, axis=1, keepdims=True)
+    c = U[:, 2]
+    v = np.column_stack([U[:, 1], -U[:, 0], np.zeros(len(U))])  # u x (0, 0, 1)
+    K = np.zeros((len(U), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    near = 1.0 + c <= tol.antipodal
+    with np.errstate(divide="ignore", invalid="ignore"):
+        R = np.eye(3) + K + (K @ K) / np.where(near, 1.0, 1.0 + c)[:, None, None]
+    for i in np.flatnonzero(near):
+        R[i] = rotation_to_world(U[i])
+    return push * np.concatenate([R, -R], axis=1)
 
 
 class FrictionModel:
@@ -185,6 +250,10 @@ class FrictionModel:
         torques: the joint torques of a hand holding the object, as a linear map
             (:class:`handpose.torques.TorqueMap`): every joint then stays within its limit.
             The hand is rigid with the object, so the map holds at every posture.
+        push: P [Mg]: the forces must also hold, cones and torque limits, under a push of
+            P M g at the COM along each of the six world axes at the posture (the axes of
+            :func:`handpose.posture.rotation_to_world`, as the check applies them); each
+            push is met by the minimum-norm response ``-P M g Phi d``. 0: no pushes.
     """
 
     def __init__(
@@ -196,6 +265,7 @@ class FrictionModel:
         margin: float = 1.0,
         min_normal: float = 0.0,
         torques: TorqueMap | None = None,
+        push: float = 0.0,
     ):
         self.grasp = grasp
         self.g = check_gravity(g)
@@ -207,6 +277,8 @@ class FrictionModel:
         self.min_normal = check_min_normal(min_normal, self.Mg)
         self.fn = self.min_normal / self.Mg  # the squeeze in units of Mg
         self.torques = torques
+        self.push = check_push(push)
+        self.response = "min_norm"
         self.mu_plan = self.mu / self.margin  # the cones the forces are planned in
         self.N = internal_force_basis(np.asarray(grasp.L))  # (3n, k)
         self.Phi = np.asarray(grasp.force_map)  # (3n, 3): forces per unit Mg u
@@ -276,7 +348,11 @@ class FrictionModel:
         return S
 
     def _fixed_rows(self) -> _Rows:
-        """Rows of the fixed-posture program: cones, f_n >= FN (when FN > 0), torque limits."""
+        """Rows of the fixed-posture program: cones, f_n >= FN (when FN > 0), torque limits.
+
+        With pushes, the cones and the torque limits again for each of the six disturbed
+        states ``f0 - P Phi d`` (the squeeze is kept at rest only).
+        """
         C, dims = self._cone_block()
         s0 = np.zeros(len(C))
         if self.fn > 0:
@@ -289,7 +365,34 @@ class FrictionModel:
             Tu, Ty, t0 = self._torque_rows()
             Su, Sy, s0 = np.vstack([Su, Tu]), np.vstack([Sy, Ty]), np.concatenate([s0, t0])
             dims += [1] * len(t0)
-        return _Rows(Su, Sy, s0, np.array(dims, dtype=np.int64))
+        if self.push == 0:
+            return _Rows(Su, Sy, s0, np.array(dims, dtype=np.int64), rest=len(Su), rest_cones=len(dims))
+        Cd, ddims = self._cone_block()
+        Du, Dy, D0, Dd = Cd @ self.Fu, Cd @ self.Fy, np.zeros(len(Cd)), -Cd @ self.Phi
+        if self.torques is not None:
+            Tu, Ty, t0 = self._torque_rows()
+            Td = self._torque_push_rows()
+            Du, Dy, D0, Dd = np.vstack([Du, Tu]), np.vstack([Dy, Ty]), np.concatenate([D0, t0]), np.vstack([Dd, Td])
+            ddims += [1] * len(t0)
+        k = 6
+        slot = np.concatenate([np.zeros(len(Su), dtype=np.int64), np.repeat(np.arange(k), len(Du))])
+        return _Rows(
+            np.vstack([Su] + [Du] * k),
+            np.vstack([Sy] + [Dy] * k),
+            np.concatenate([s0] + [D0] * k),
+            np.array(dims + ddims * k, dtype=np.int64),
+            np.vstack([np.zeros((len(Su), 3))] + [Dd] * k),
+            slot,
+            self.push,
+            len(Su),
+            len(dims),
+        )
+
+    def _torque_push_rows(self) -> np.ndarray:
+        """Rows ``-+ tau`` of the response ``-Phi d`` to a unit push d (units as :meth:`_torque_rows`)."""
+        tm = self.torques
+        tau_d = -self.Mg * tm.contact @ self.Phi / (self.Mg * self.grasp.object.size)
+        return np.vstack([-tau_d, tau_d])
 
     def _torque_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rows ``limit -+ tau(u, y) >= 0`` of every joint, in units of Mg times the object size.
@@ -376,7 +479,7 @@ class FrictionModel:
         u = u / math.sqrt(float(u @ u))
         if self._restricted and np.linalg.norm(u - self.Qu @ (self.Qu.T @ u)) > tol.cone_solve:
             return ForceSolution(False, readonly(u), None, None, None)
-        h = self.rows.Su @ u + self.rows.s0
+        h = self.rows.h(u[None])[0]
         inside = _inside(h, self._cone_slices)
         if self.free_dims == 0 or inside:
             ok, y = inside, np.zeros(self.free_dims)
@@ -407,6 +510,10 @@ class FrictionModel:
             Sw, Sy = np.vstack([Sw, Tu @ self.Qu]), np.vstack([Sy, Ty])
             s0 = np.concatenate([s0, t0])
             dims = np.concatenate([dims, np.ones(len(t0), dtype=np.int64)])
+        if self.push > 0:  # the disturbed states' rows; their pushes are set per step
+            Du, Dy, D0, ddims = self.rows.disturbed()
+            Sw, Sy = np.vstack([Sw, Du @ self.Qu]), np.vstack([Sy, Dy])
+            s0, dims = np.concatenate([s0, D0]), np.concatenate([dims, ddims])
         n = Sw.shape[1] - 1 + self.free_dims  # (t, y)
         program = _socp.ConeProgram(np.eye(n), np.zeros(n), np.ones((len(Sw), n)), dims)
         return A_u, Sw, Sy, s0, program
@@ -429,7 +536,11 @@ class FrictionModel:
         c = np.zeros(nt + k)
         c[:nt] = 2.0 * AB.T @ (A_u @ omega)
         G = -np.hstack([Sw @ B, Sy])
-        status, x, _, _ = program.solve(Sw @ omega + s0, P, c, G)
+        h = Sw @ omega + s0
+        if self.push > 0:  # the pushes at omega's posture, as constant offsets on the plane
+            extra = self.rows.push_offsets(self.Qu @ omega)
+            h[len(h) - len(extra) :] += extra
+        status, x, _, _ = program.solve(h, P, c, G)
         if status != _socp.OPTIMAL:
             return None, math.inf
         w = omega + B @ x[:nt]
@@ -454,6 +565,54 @@ class FrictionModel:
         limit = self.mu * np.maximum(fn, 0.0)
         floor = tol.cone_solve * max(float(np.abs(f).max(initial=0.0)), self.Mg)
         return np.where(limit > floor, ft / np.where(limit > floor, limit, 1.0), 0.0)
+
+    def disturbed_forces(self, u: np.ndarray, forces: np.ndarray, push: float | None = None) -> np.ndarray:
+        """(6, n, 3) the forces under each push (``+-P M g`` along the world axes x, y, z) [N].
+
+        The minimum-norm response: ``f - P M g Phi d`` for the push P M g d on the object.
+
+        Args:
+            u: (3,) push direction of the posture (its world axes).
+            forces: (n, 3) the forces at rest [N].
+            push: P [Mg], or None for the model's.
+        """
+        P = self.push if push is None else push
+        D = push_vectors(np.asarray(u, dtype=float)[None], P)[0]  # (6, 3)
+        response = -(D @ self.Phi.T) * self.Mg
+        return (np.ravel(forces)[None] + response).reshape(6, self.n, 3)
+
+    def worst_usage(self, u: np.ndarray, forces: np.ndarray) -> np.ndarray:
+        """(n,) the largest friction usage ``|f_t| / (mu f_n)`` at rest and under each push."""
+        usage = self.friction_usage(forces)
+        if self.push > 0:
+            for f in self.disturbed_forces(u, forces):
+                usage = np.maximum(usage, self.friction_usage(f))
+        return usage
+
+    def push_capacity(self, u: np.ndarray, forces: np.ndarray) -> float | None:
+        """The largest push P [Mg] the planned forces hold in the model.
+
+        The rest forces fixed, each push ``+-P M g`` along a world axis answered by the
+        minimum-norm response must keep every contact in its planned cone (mu / S) and,
+        with a hand, every joint within its torque limit: per state a ray ``x0 + P x1`` in
+        a product of cones, whose exit is exact (:func:`_ray_exit`). 0 when the rest
+        forces already sit on a cone's edge and a push moves them out; None when no push
+        makes anything slip (only frictionless contacts with tangential responses).
+        """
+        u = np.asarray(u, dtype=float)
+        f = np.ravel(forces) / self.Mg
+        C, dims = self._cone_block()
+        units = push_vectors(u[None], 1.0)[0]  # (6, 3)
+        x0, x1 = C @ f, -(C @ self.Phi) @ units.T  # (m,), (m, 6): rows per unit P
+        if self.torques is not None:
+            scale = self.Mg * self.grasp.object.size
+            tau = self.torques.torques(u, self.g, forces) / scale
+            limit = self.torques.limits / scale
+            x0 = np.concatenate([x0, limit - tau, limit + tau])
+            x1 = np.vstack([x1, self._torque_push_rows() @ units.T])
+            dims = dims + [1] * (2 * len(limit))
+        found = min(_ray_exit(x0, x1[:, k], dims) for k in range(6))
+        return None if math.isinf(found) else found
 
     def violation(self, forces: np.ndarray) -> float:
         """Largest violation of a planned constraint by the forces, relative to the weight (0 if none)."""
@@ -546,6 +705,49 @@ def least_costs(models: list[FrictionModel], U: np.ndarray) -> tuple[np.ndarray,
             cost[i] = V[row, j[row]] * models[i].Mg ** 2
             best[i] = U[j[row]]
     return cost, best
+
+
+def _ray_exit(x0: np.ndarray, x1: np.ndarray, dims: list[int]) -> float:
+    """The largest s >= 0 with ``x0 + s x1`` in every cone (inf: the whole ray; 0: none beyond 0).
+
+    Per second-order cone, ``phi(s) = t(s) - |v(s)|`` is concave, so the feasible s form an
+    interval and its right end is the largest root of ``t^2 - |v|^2`` (a quadratic) where
+    t >= 0; a half-line ends where its linear row reaches 0.
+    """
+    end, o = math.inf, 0
+    for q in dims:
+        t0, t1 = float(x0[o]), float(x1[o])
+        size = tol.cone_solve * max(1.0, float(np.abs(x0[o : o + q]).max()), float(np.abs(x1[o : o + q]).max()))
+        if q == 1:
+            if t1 < 0:
+                end = min(end, max(0.0, -t0 / t1))
+        else:
+            v0, v1 = x0[o + 1 : o + q], x1[o + 1 : o + q]
+            a = t1 * t1 - float(v1 @ v1)
+            b = 2.0 * (t0 * t1 - float(v0 @ v1))
+            c = t0 * t0 - float(v0 @ v0)
+            roots = _quadratic_roots(a, b, c, size)
+            inside = [r for r in roots if r >= 0.0 and t0 + r * t1 >= -size]
+            if inside:
+                end = min(end, max(inside))
+            elif not t1 >= math.sqrt(max(0.0, float(v1 @ v1))) - size:
+                end = 0.0  # neither a root ahead nor a ray inside: x0 itself is outside
+        o += q
+    return end
+
+
+def _quadratic_roots(a: float, b: float, c: float, small: float) -> list[float]:
+    """Real roots of ``a s^2 + b s + c`` (the numerically stable formula; linear when a ~ 0)."""
+    if abs(a) <= small * small:
+        return [] if abs(b) <= small * small else [-c / b]
+    disc = b * b - 4.0 * a * c
+    if disc < 0:
+        return []
+    r = -0.5 * (b + math.copysign(math.sqrt(disc), b))
+    roots = [r / a]
+    if r != 0.0:
+        roots.append(c / r)
+    return roots
 
 
 def _inside(h: np.ndarray, slices: list[tuple[int, int]]) -> bool:
@@ -744,6 +946,9 @@ def _refine(model: FrictionModel, u0: np.ndarray, cost0: float) -> tuple[np.ndar
     fixed-posture cost keeps falling (as SQUAREM accelerates EM). Extrapolated points
     are accepted only when they lower V, so V still never increases.
 
+    With pushes the world axes turn with the posture; a step freezes them at its start,
+    and is accepted only when the exact cost at its end is lower.
+
     Returns (u, cost [N^2] as the refinement measured it, cone programs solved).
     """
     Q = model.Qu
@@ -756,6 +961,11 @@ def _refine(model: FrictionModel, u0: np.ndarray, cost0: float) -> tuple[np.ndar
     for _ in range(MM_ITERATIONS):
         w, value = model.tangent_step(omega)
         solves += 1
+        if w is not None and model.push > 0:
+            # the step froze the pushes at omega's axes: only the exact cost at w counts
+            sol = model.solve(Q @ (w / np.linalg.norm(w)))
+            solves += 1
+            value = math.inf if sol.cost is None else sol.cost / model.Mg**2
         if w is None or value > cost * (1 + tol.refine):
             break  # no feasible step, or no descent (numerical floor)
         new = w / np.linalg.norm(w)
@@ -795,14 +1005,17 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
     proven = model.torques is None  # the exact test applies (torque limits bound the squeeze)
     if proven and not model.squeeze_margin() > tol.cone_margin:
         evaluations += 2
-        margin, seed_u = model.posture_margin()
+        margin, seed_u = model.posture_margin()  # of the rest state: pushes only need more
         if math.isnan(margin):
             proven = False  # the exact test did not converge: the sweep decides
         elif margin <= tol.cone_margin or seed_u is None:
             return FrictionPosture(
                 False, None, None, None, 0.0, evaluations, _infeasible_reason(model, margin)
             )
-    everywhere = proven and seed_u is None  # squeezing alone holds every posture
+    # squeezing alone holds every posture, at rest and (it holds any push) disturbed
+    everywhere = proven and seed_u is None
+    if seed_u is not None and model.push > 0:
+        proven = False  # the seed holds at rest; whether it holds the pushes, the sweep decides
     U = subspace_directions(model.Qu, SWEEP_DIRECTIONS)
     feasible, cost, _ = model._solve_many(U, tol.cone_sweep)
     evaluations += len(U)
@@ -850,8 +1063,9 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
         )
         return FrictionPosture(False, None, None, None, fraction, evaluations, reason)
     if best is None and not proven:
+        pushed = f" against pushes of {model.push:g} M g" if model.push > 0 else ""
         reason = (
-            f"no gravity direction of the search can be held with mu = {mu_text(model.mu)}: the "
+            f"no gravity direction of the search can be held with mu = {mu_text(model.mu)}{pushed}: the "
             "friction is too small to hold this grasp"
         )
         return FrictionPosture(False, None, None, None, fraction, evaluations, reason)
@@ -890,6 +1104,7 @@ def friction_result(
     min_normal: float = 0.0,
     torques: TorqueMap | None = None,
     starts: np.ndarray | None = None,
+    push: float = 0.0,
 ) -> PostureResult:
     """The friction model's posture result: optimal over the sphere, or at a given posture.
 
@@ -902,12 +1117,13 @@ def friction_result(
         min_normal: smallest normal force of every contact [N].
         torques: a hand's joint torques as a linear map, to keep within their limits.
         starts: (k, 3) extra push directions for the search to try.
+        push: P [Mg]: hold pushes of P M g along the six world axes too (0: none).
 
     Returns:
         A PostureResult with ``model="friction"`` and ``friction`` details; ``feasible``
         False (with a reason) when no force distribution can hold the object.
     """
-    model = FrictionModel(grasp, mu, g, margin=margin, min_normal=min_normal, torques=torques)
+    model = FrictionModel(grasp, mu, g, margin=margin, min_normal=min_normal, torques=torques, push=push)
     return _result(model, posture, starts)
 
 
@@ -947,6 +1163,10 @@ def _result(model: FrictionModel, posture: tuple[float, float] | None, starts: A
         normal_forces=readonly(model.normal_forces(forces)) if feasible else None,
         friction_usage=readonly(model.friction_usage(forces)) if feasible else None,
         reason=reason,
+        push=model.push,
+        response=model.response,
+        push_capacity=model.push_capacity(u, forces) if feasible else None,
+        worst_usage=readonly(model.worst_usage(u, forces)) if feasible else None,
     )
     frames = np.asarray(grasp.contacts.frames)
     phi, theta = angles_of(u) if u is not None else (None, None)

@@ -21,11 +21,13 @@ from .tolerances import tol
 DEFAULT_GRAVITY = 9.81  # [m/s^2]
 DEFAULT_DENSITY = 1000.0  # [kg/m^3] water; used when neither mass nor density is known
 # what the pipeline plans friction grasps with (the model classes default to plain Coulomb):
-# a friction safety factor S = 2 and a squeeze of one object weight per finger. The smallest
-# round values with which every shipped grasp held in all nine simulated cases, in the
-# Allegro hand and with point fingers (bench/bench_check.py; README "Margins").
+# forces that hold pushes of 0.3 M g along the six world axes (the check's pushes) within
+# cones narrowed by a friction safety factor S, and no fixed squeeze. S is the smallest
+# value of the grid in bench/bench_least_force.py with which every shipped grasp and every
+# top-5 planned one held in all nine simulated cases (README "Margins").
 DEFAULT_MARGIN = 2.0
-DEFAULT_MIN_NORMAL_WEIGHTS = 1.0  # [Mg] per contact
+DEFAULT_MIN_NORMAL_WEIGHTS = 0.0  # [Mg] per contact
+DEFAULT_PUSH = 0.3  # [Mg] pushes along the six world axes the forces must hold (the check's)
 
 # accepted ranges, SI units (the README's "Accepted values" table)
 MASS = (1e-6, 1e6)  # [kg]: a milligram to a thousand tonnes
@@ -34,6 +36,7 @@ GRAVITY = (1e-3, 1e3)  # [m/s^2]
 SIZE = (1e-4, 1e3)  # [m]: object size (largest extent) after scaling
 MU = (0.0, 10.0)  # friction coefficient; below tol.mu_zero a contact is frictionless
 CONTACTS = (3, 64)  # number of contacts
+PUSH = (0.0, 10.0)  # [Mg] disturbance pushes of the friction model
 
 
 def _float(name: str, value: Any) -> float:

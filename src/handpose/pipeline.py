@@ -18,7 +18,7 @@ import numpy as np
 from .contacts import ContactSet, project_contacts
 from .exceptions import ContactError, HandposeWarning, InputError
 from .grasp import Grasp, build_grasp
-from .inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS, check_gravity, number
+from .inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS, DEFAULT_PUSH, check_gravity, number
 from .objects import RigidObject, load_object
 from .posture import PostureResult, evaluate_posture, optimal_posture
 from .scene import Scene
@@ -71,7 +71,7 @@ class Solution:
         return None
 
     def to_dict(self) -> dict[str, Any]:
-        """Return the result as the JSON document of schema 2 (see the README)."""
+        """Return the result as the JSON document of schema 3 (see the README)."""
         from .report import to_dict
 
         return to_dict(self)
@@ -179,7 +179,7 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
 
     tm = torque_map(hand, posture.grasp.contacts)
     tau = tm.torques(posture.push_direction, g, posture.forces)
-    over = bool((np.abs(tau) > tm.limits * (1 + tol.cone_solve)).any())
+    over = _over_limits(posture, tm, g) if posture.feasible else False
     limited = posture.friction is not None and posture.mode == "optimal" and scene.torque_limits
     if over and limited:
         fr = posture.friction
@@ -191,12 +191,67 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
             min_normal=fr.min_normal,
             torques=tm,
             starts=posture.push_direction[None],
+            push=fr.push,
         )
         if better.feasible:
             posture, hand = better, hand.moved(better.object_pose)
             tm = torque_map(hand, posture.grasp.contacts)
             tau = tm.torques(posture.push_direction, g, posture.forces)
-    return posture, hand.with_torques(dict(zip(tm.joints, tau.tolist())), tol.cone_solve)
+    if posture.friction is not None and posture.feasible:
+        posture = _with_hand_capacity(posture, tm, g)
+    hand = hand.with_torques(dict(zip(tm.joints, tau.tolist())), tol.cone_solve)
+    pushed = _pushed_torques(posture, tm, g)
+    if hand.holds and pushed is not None:
+        j, value, limit = pushed
+        hand = dataclasses.replace(
+            hand,
+            torque_ok=False,
+            reason=f"joint {j} would have to apply {value:.3g} N m under a push of {posture.friction.push:g} M g, "
+            f"over its {limit:.3g} N m limit: the grasp needs more force than the hand can deliver",
+        )
+    return posture, hand
+
+
+def _pushed_torques(posture: PostureResult, tm: Any, g: float) -> tuple[str, float, float] | None:
+    """(joint, |torque| [N m], limit) of the joint furthest over its limit under a push, or None."""
+    from .tolerances import tol
+
+    fr = posture.friction
+    if fr is None or fr.push == 0 or not posture.feasible:
+        return None
+    u = posture.push_direction
+    tau = np.array([tm.torques(u, g, f) for f in _disturbed_model(posture, tm, g).disturbed_forces(u, posture.forces)])
+    ratio = np.abs(tau).max(axis=0) / tm.limits
+    k = int(np.argmax(ratio))
+    if ratio[k] <= 1 + tol.cone_solve:
+        return None
+    return tm.joints[k], float(np.abs(tau[:, k]).max()), float(tm.limits[k])
+
+
+def _disturbed_model(posture: PostureResult, tm: Any, g: float) -> Any:
+    from .friction import FrictionModel
+
+    fr = posture.friction
+    return FrictionModel(
+        posture.grasp, fr.mu, g, margin=fr.margin, min_normal=fr.min_normal, torques=tm, push=fr.push
+    )
+
+
+def _over_limits(posture: PostureResult, tm: Any, g: float) -> bool:
+    """Whether a joint is over its limit at rest or, with pushes, under any of them."""
+    from .tolerances import tol
+
+    u = posture.push_direction
+    states = [np.asarray(posture.forces)]
+    if posture.friction is not None and posture.friction.push > 0:
+        states += list(_disturbed_model(posture, tm, g).disturbed_forces(u, posture.forces))
+    return any(bool((np.abs(tm.torques(u, g, f)) > tm.limits * (1 + tol.cone_solve)).any()) for f in states)
+
+
+def _with_hand_capacity(posture: PostureResult, tm: Any, g: float) -> PostureResult:
+    """The posture with its push capacity counting the hand's torque limits too."""
+    capacity = _disturbed_model(posture, tm, g).push_capacity(posture.push_direction, posture.forces)
+    return dataclasses.replace(posture, friction=dataclasses.replace(posture.friction, push_capacity=capacity))
 
 
 def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
@@ -205,7 +260,9 @@ def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
         from .friction import friction_result
 
         margin, min_normal = planning_margins(scene, grasp.weight(g))
-        return friction_result(grasp, scene.mu, g, given, margin=margin, min_normal=min_normal)
+        return friction_result(
+            grasp, scene.mu, g, given, margin=margin, min_normal=min_normal, push=planning_push(scene)
+        )
     if given is not None:
         return evaluate_posture(grasp, given[0], given[1], g)
     return optimal_posture(grasp, g, method=scene.method)
@@ -213,15 +270,17 @@ def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
 
 def _check_margins(scene: Scene) -> None:
     """Refuse bad margins early; warn when they cannot apply (no friction model)."""
-    from .friction import check_margin
+    from .friction import check_margin, check_push
 
     if scene.margin is not None:
         check_margin(scene.margin)
     if scene.min_normal is not None:
         number("min_normal", scene.min_normal, (0.0, math.inf), "N")
-    if scene.mu is None and (scene.margin is not None or scene.min_normal is not None):
+    if scene.push is not None:
+        check_push(scene.push)
+    if scene.mu is None and (scene.margin is not None or scene.min_normal is not None or scene.push is not None):
         warnings.warn(
-            "margin and min_normal plan friction grasps (--mu); the paper's push-or-pull model has no "
+            "margin, min_normal and push plan friction grasps (--mu); the paper's push-or-pull model has no "
             "friction, so they are not used",
             HandposeWarning,
             stacklevel=3,
@@ -237,6 +296,11 @@ def planning_margins(scene: Scene, weight: float) -> tuple[float, float]:
     margin = DEFAULT_MARGIN if scene.margin is None else scene.margin
     min_normal = DEFAULT_MIN_NORMAL_WEIGHTS * weight if scene.min_normal is None else scene.min_normal
     return margin, min_normal
+
+
+def planning_push(scene: Scene) -> float:
+    """P [Mg]: the pushes along the world axes a friction grasp is planned to hold."""
+    return DEFAULT_PUSH if scene.push is None else scene.push
 
 
 def _hand_spec(name: str | None) -> str | None:

@@ -63,6 +63,7 @@ REACH_SAMPLES = 4000  # finger configurations sampled to find a hand's reach
 REACH_PERCENTILES = (2.0, 98.0)  # of the opposing configurations' apertures and spacings
 SPACING_SLACK = 0.002  # [m] index and middle tips stay this much farther apart than touching
 PROGRESS_EVERY = 0.25  # [s] between progress reports
+COST_TIE = 1e-3  # grasps whose costs are within this share of each other: the larger push capacity first
 
 
 @dataclass(frozen=True)
@@ -168,7 +169,7 @@ class Plan:
         return bool(self.grasps)
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON document (schema 2, ``kind: "plan"``; see the README)."""
+        """The JSON document (schema 3, ``kind: "plan"``; see the README)."""
         from .report import plan_dict
 
         return plan_dict(self)
@@ -359,7 +360,7 @@ def plan(
     from .grasp import build_grasp
     from .objects import load_object
     from .pipeline import check as run_check
-    from .pipeline import check_scene, planning_margins, solve_object
+    from .pipeline import check_scene, planning_margins, planning_push, solve_object
 
     if candidates is None:
         candidates = default_candidates(scene.hand)
@@ -376,12 +377,14 @@ def plan(
     timings["load"] = time.perf_counter() - t0
     g = float(scene.gravity)
     margin, min_normal = planning_margins(scene, obj.mass * g)
+    push = planning_push(scene)
     hand = None if scene.hand in (None, "none") else scene.hand
     settings = {
         "hand": "none" if hand is None else str(scene.hand),
         "mu": scene.mu,
         "margin": margin,
         "min_normal": min_normal,
+        "push": push,
         "top": top,
         "candidates": candidates,
         "seed": seed,
@@ -424,7 +427,7 @@ def plan(
             if grasp is None:
                 continue
             grasps.append(grasp)
-            models.append(FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal))
+            models.append(FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal, push=push))
             reporter("screen", len(pool) + len(grasps), candidates)
         stages["sampled"] += len(batch)
         if not models:
@@ -523,7 +526,7 @@ def plan(
                 checked.append(done)
         grasps = checked
         timings["check"] = time.perf_counter() - t
-    grasps.sort(key=lambda s: (s.posture.cost, _key(s)))
+    grasps = rank(grasps)
     reason = None
     if not grasps:
         misfits = sampled.too_small + sampled.too_large
@@ -537,6 +540,29 @@ def plan(
         np.array([c[0] for c in pool]),
     )
     return Plan(scene, obj, settings, stages, tuple(grasps), reason, timings, screened)
+
+
+def rank(grasps: list[Any]) -> list[Any]:
+    """The grasps by cost; runs of costs within ``COST_TIE`` of the run's cheapest by push capacity.
+
+    A larger capacity (the push the planned forces still hold, :attr:`FrictionDetails.push_capacity`)
+    first; equal capacities keep the cost order.
+    """
+    ordered = sorted(grasps, key=lambda s: (s.posture.cost, _key(s)))
+    out: list[Any] = []
+    while ordered:
+        head = ordered[0].posture.cost
+        run = [s for s in ordered if s.posture.cost <= head * (1 + COST_TIE)]
+        ordered = ordered[len(run) :]
+        out.extend(sorted(run, key=lambda s: -_capacity(s)))  # stable: ties keep the cost order
+    return out
+
+
+def _capacity(sol: Any) -> float:
+    fr = sol.posture.friction
+    if fr is None:
+        return 0.0
+    return math.inf if fr.push_capacity is None else float(fr.push_capacity)  # None: no push slips it
 
 
 def _key(sol: Any) -> tuple[float, ...]:

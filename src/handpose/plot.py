@@ -77,7 +77,9 @@ def posture_map(sol: Solution, n_theta: int | None = None, n_phi: int | None = N
         from .friction import FrictionModel
 
         fr = post.friction
-        model = FrictionModel(grasp, fr.mu, post.gravity, margin=fr.margin, min_normal=fr.min_normal)
+        model = FrictionModel(
+            grasp, fr.mu, post.gravity, margin=fr.margin, min_normal=fr.min_normal, push=fr.push
+        )
         cost = model.solve_many(U).cost
         paper_u = np.asarray(fr.frictionless_direction)
     else:

@@ -1,4 +1,4 @@
-"""Results as the JSON document (schema 2) and as a short readable summary."""
+"""Results as the JSON document (schema 3) and as a short readable summary."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .pipeline import Solution
     from .planner import Plan
 
-SCHEMA_VERSION = 2  # 2: object.hull holds the hull's arrays; null angles when no posture
+SCHEMA_VERSION = 3  # 3: friction grasps hold pushes (posture.push, response, push_capacity; worst_usage)
 UNITS = {"length": "m", "mass": "kg", "force": "N", "angle": "rad"}
 
 
@@ -27,12 +27,16 @@ def _opt(x: float | None) -> float | None:
     return None if x is None else float(x)
 
 
+def _capacity(p: float | None) -> str:
+    return "any push" if p is None else f"{p:.3g} M g"
+
+
 def _opt_list(a: Any) -> Any:
     return None if a is None else _list(a)
 
 
 def to_dict(sol: Solution) -> dict[str, Any]:
-    """Return the solution as the schema-2 JSON document (plain Python types)."""
+    """Return the solution as the schema-3 JSON document (plain Python types)."""
     from . import __version__
 
     obj, contacts, post = sol.object, sol.contacts, sol.posture
@@ -60,6 +64,9 @@ def to_dict(sol: Solution) -> dict[str, Any]:
                 "mu": _list(fr.mu),
                 "margin": float(fr.margin),
                 "min_normal": float(fr.min_normal),
+                "push": float(fr.push),
+                "response": fr.response,
+                "push_capacity": _opt(fr.push_capacity),
                 "torque_limited": bool(fr.torque_limited),
                 "frictionless_cost": float(fr.frictionless_cost),
                 "frictionless_gravity_direction": _list(-np.asarray(fr.frictionless_direction)),
@@ -79,6 +86,7 @@ def to_dict(sol: Solution) -> dict[str, Any]:
         if post.friction is not None:
             entry["normal_force"] = float(post.friction.normal_forces[k])
             entry["friction_usage"] = float(post.friction.friction_usage[k])
+            entry["worst_usage"] = float(post.friction.worst_usage[k])
         forces.append(entry)
     return {
         "schema_version": SCHEMA_VERSION,
@@ -133,7 +141,7 @@ GRASP_KEYS = ("contacts", "posture", "forces", "hand", "check")  # a plan's gras
 
 
 def plan_dict(plan: Plan) -> dict[str, Any]:
-    """The plan as the schema-2 JSON document of kind ``plan`` (plain Python types)."""
+    """The plan as the schema-3 JSON document of kind ``plan`` (plain Python types)."""
     from . import __version__
 
     grasps = []
@@ -171,7 +179,8 @@ def plan_summary(plan: Plan) -> str:
     lines = [f"handpose plan - {plan.scene.title or obj.name}"]
     lines.append(
         f"object    {obj.name}: {obj.mass:.4g} kg, {obj.size * 100:.3g} cm across; hand {st['hand']}, "
-        f"mu {mu_text(st['mu'])}, margin {st['margin']:g}, squeeze {st['min_normal']:.3g} N"
+        f"mu {mu_text(st['mu'])}, margin {st['margin']:g}, squeeze {st['min_normal']:.3g} N, "
+        f"pushes {st['push']:g} M g"
     )
     s = plan.stages
     lines.append(
@@ -203,7 +212,7 @@ def plan_summary(plan: Plan) -> str:
 
 
 def to_json(sol: Solution) -> str:
-    """Return the schema-2 JSON text (no NaN or infinity: absent values are null).
+    """Return the schema-3 JSON text (no NaN or infinity: absent values are null).
 
     Raises:
         NumericalError: a value is not finite (a bug; the results refuse them already).
@@ -280,7 +289,8 @@ def summary(sol: Solution) -> str:
         if post.feasible:
             angle = math.degrees(fr.angle_to_frictionless)
             lines.append(
-                f"friction  mu {mu_text(fr.mu)}, margin {fr.margin:g}, squeeze {fr.min_normal:g} N"
+                f"friction  mu {mu_text(fr.mu)}, margin {fr.margin:g}, squeeze {fr.min_normal:g} N, "
+                f"pushes {fr.push:g} M g (holds up to {_capacity(fr.push_capacity)})"
                 + (", within the joint torque limits" if fr.torque_limited else "")
                 + ": V / paper's (Mg)^2/n = "
                 f"{post.cost / fr.frictionless_cost:.4f}; {angle:.2f} deg from the paper's posture; "

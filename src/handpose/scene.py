@@ -10,6 +10,7 @@ A scene holds the same keys as ``handpose solve``'s flags::
     gravity = 9.81                 # [m/s^2]
     hand = "allegro_right"         # or "none"
     mu = 0.5                       # friction coefficient, or one per contact: [0.5, 0.5, 0.8]
+    push = 0.3                     # [Mg] pushes along the world axes to hold (friction model)
     method = "closed_form"         # or "numeric" (frictionless model only)
     title = "Box in an Allegro hand"
 """
@@ -48,7 +49,9 @@ class Scene:
         margin: friction safety factor S >= 1 of the friction model (``|f_t| <= mu f_n / S``),
             or None for the default (2).
         min_normal: smallest normal force of every contact in the friction model [N], or
-            None for the default (one object weight, M g).
+            None for the default (0: no fixed squeeze).
+        push: P [Mg]: friction grasps also hold pushes of P M g at the COM along the six
+            world axes, or None for the default (0.3, the check's); 0 turns them off.
         torque_limits: with a hand and friction, keep the joint torques within the hand's
             limits in the posture search (on by default).
         method: ``"closed_form"`` or ``"numeric"`` (frictionless model).
@@ -66,6 +69,7 @@ class Scene:
     mu: float | tuple[float, ...] | None = None
     margin: float | None = None
     min_normal: float | None = None
+    push: float | None = None
     torque_limits: bool = True
     method: str = "closed_form"
     title: str | None = None
@@ -115,7 +119,7 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         candidate = p.parent / obj
         looks_like_path = "/" in obj or os.sep in obj or Path(obj).suffix != ""
         values["object"] = str(candidate) if looks_like_path else obj
-    for key in ("scale", "mass", "density", "gravity", "margin", "min_normal"):
+    for key in ("scale", "mass", "density", "gravity", "margin", "min_normal", "push"):
         if key in data:
             values[key] = _number(key, data[key])
     if "contacts" in data:

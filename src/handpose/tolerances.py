@@ -59,6 +59,8 @@ class Tolerances:
             lower IK levels count as stalled.
         joint_limit: [rad] distance from a joint limit below which the joint is at it.
         pad: slack on the dome test of a fingertip contact (a cosine).
+        antipodal: ``1 + u . Z`` below which a push direction counts as pointing down (the
+            smallest turn taking it up is then computed as a special case).
     """
 
     contact_distance: float = 0.10
@@ -87,6 +89,7 @@ class Tolerances:
     ik_stall: float = 1e-4
     joint_limit: float = 1e-12
     pad: float = 1e-9
+    antipodal: float = 1e-6
 
 
 tol = Tolerances()
