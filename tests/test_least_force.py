@@ -1,0 +1,263 @@
+"""The disturbance-robust friction model: the least forces that hold pushes, their capacity."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from handpose.contacts import project_contacts
+from handpose.friction import FrictionModel, fibonacci_sphere, friction_result, push_vectors
+from handpose.grasp import build_grasp
+from handpose.objects import load_object
+from handpose.posture import rotation_to_world
+from handpose.torques import TorqueMap
+
+from .conftest import SHIPPED, run_cli
+
+G = 9.81
+P = 0.3
+
+
+def shipped(name):
+    obj = load_object(name)
+    return build_grasp(obj, project_contacts(obj, obj.default_contacts))
+
+
+class RobustReference:
+    """The robust program in cvxpy + Clarabel on all 3n forces, written from the physics.
+
+    minimize |f|^2 s.t. L f = w(u); every contact in its cone |f_t| <= (mu / S) f_n at rest
+    and in each disturbed state f + L^+ (-p_k, -c x p_k), p_k = +-P M g R(u)^T e_j the push
+    on the object at its COM c (R the reported rotation mesh -> world); with a torque map, |tau| <= limits in
+    every state, tau = gravity (-g u) + contact f.
+    """
+
+    def __init__(self, grasp, mu, margin, push, torques=None):
+        self.grasp, self.mu, self.push, self.torques = grasp, mu / margin, push, torques
+        self.L = np.asarray(grasp.L)
+        self.Lp = np.linalg.pinv(self.L)
+        self.inward = -np.asarray(grasp.contacts.normals)
+
+    def states(self, u):
+        Mg = self.grasp.weight(G)
+        R = rotation_to_world(u)
+        arm = np.asarray(self.grasp.object.com) - np.asarray(self.grasp.reference)  # the push acts at the COM
+        out = [np.zeros(self.L.shape[1])]
+        for sign in (1.0, -1.0):
+            for j in range(3):
+                p = sign * self.push * Mg * R[j]  # world axis j in the mesh frame
+                out.append(self.Lp @ np.concatenate([-p, np.cross(arm, -p)]))
+        return out
+
+    def solve(self, u):
+        f = cp.Variable(self.L.shape[1])
+        cons = [self.L @ f == np.asarray(self.grasp.wrench(u, G))]
+        for d in self.states(u):
+            x = f + d
+            for i in range(self.grasp.n):
+                xi = x[3 * i : 3 * i + 3]
+                fn = self.inward[i] @ xi
+                cons.append(cp.SOC(self.mu * fn, xi - fn * self.inward[i]))
+            if self.torques is not None:
+                tau = self.torques.gravity @ (-G * u) + self.torques.contact @ x
+                cons += [tau <= self.torques.limits, -tau <= self.torques.limits]
+        prob = cp.Problem(cp.Minimize(cp.sum_squares(f)), cons)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            prob.solve(solver=cp.CLARABEL)
+        if prob.status != "optimal":
+            return None, None
+        return prob.value, f.value.reshape(-1, 3)
+
+
+def test_push_axes_are_the_reported_rotations():
+    """The pushes are +-P times the rows of rotation_to_world(u), also near u = -Z."""
+    U = np.vstack([fibonacci_sphere(60), [[0, 0, -1.0]], [[1e-7, 0, -1.0]], [[0, 0, 1.0]]])
+    D = push_vectors(U, 0.7)
+    for u, d in zip(U, D):
+        R = rotation_to_world(u)
+        np.testing.assert_allclose(d[:3], 0.7 * R, atol=1e-12)
+        np.testing.assert_allclose(d[3:], -0.7 * R, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_robust_forces_match_an_independent_program(name):
+    """At fixed postures V and the forces equal cvxpy's program on the 3n forces."""
+    grasp = shipped(name)
+    model = FrictionModel(grasp, 0.5, G, margin=1.5, push=P)
+    ref = RobustReference(grasp, 0.5, 1.5, P)
+    Mg2 = grasp.weight(G) ** 2
+    compared = 0
+    for u in fibonacci_sphere(12):
+        value, forces = ref.solve(u)
+        sol = model.solve(u)
+        assert sol.feasible == (value is not None)
+        if value is None:
+            continue
+        compared += 1
+        assert sol.cost == pytest.approx(value, rel=1e-6, abs=1e-7 * Mg2)
+        np.testing.assert_allclose(sol.forces, forces, atol=1e-4 * grasp.weight(G))
+    assert compared >= 6
+
+
+def test_torque_limits_hold_under_every_push():
+    """With a torque map the limits bind in a disturbed state, and the forces match cvxpy's."""
+    grasp = shipped("egg")
+    rng = np.random.default_rng(0)
+    contact = rng.normal(size=(2, 3 * grasp.n)) * 0.02
+    gravity = rng.normal(size=(2, 3)) * 0.002
+    free = FrictionModel(grasp, 0.5, G, margin=1.5, push=P)
+    u = fibonacci_sphere(12)[3]
+    f_free = free.solve(u).forces
+    states = [f_free.ravel()] + list(free.disturbed_forces(u, f_free).reshape(6, -1))
+    tau = np.array([np.abs(gravity @ (-G * u) + contact @ f) for f in states])
+    limits = tau.max(axis=0) * np.array([0.9, 10.0])
+    assert (tau[0] < limits).all()  # at rest within the limits: only a pushed state is over
+    tm = TorqueMap(("a", "b"), gravity, contact, limits)
+    model = FrictionModel(grasp, 0.5, G, margin=1.5, push=P, torques=tm)
+    value, forces = RobustReference(grasp, 0.5, 1.5, P, tm).solve(u)
+    sol = model.solve(u)
+    assert value is not None and sol.feasible
+    assert sol.cost > free.solve(u).cost * (1 + 1e-4)  # the limit costs force
+    assert sol.cost == pytest.approx(value, rel=1e-6)
+    np.testing.assert_allclose(sol.forces, forces, atol=1e-4 * grasp.weight(G))
+    for f in [sol.forces.ravel()] + list(model.disturbed_forces(u, sol.forces).reshape(6, -1)):
+        assert (np.abs(tm.torques(u, G, f)) <= limits * (1 + 1e-6)).all()
+    assert model.push_capacity(u, sol.forces) == pytest.approx(P, rel=1e-5)  # the torque limit binds at P
+    assert model.push_capacity(u, f_free) < P * (1 - 1e-3)  # the forces planned without it break it
+
+
+def test_no_push_is_the_model_without_pushes():
+    """push = 0 adds no rows: the same program, the same optimum as the plain model."""
+    grasp = shipped("cylinder")
+    a = FrictionModel(grasp, 0.5, G)
+    b = FrictionModel(grasp, 0.5, G, margin=1.0, min_normal=0.0, push=0.0)
+    assert a.rows.dims.tolist() == b.rows.dims.tolist()
+    np.testing.assert_array_equal(a.rows.h(fibonacci_sphere(20)), b.rows.h(fibonacci_sphere(20)))
+    ra, rb = friction_result(grasp, 0.5, G), friction_result(grasp, 0.5, G, push=0.0)
+    assert ra.cost == rb.cost
+    np.testing.assert_array_equal(ra.forces, rb.forces)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_the_optimum_holds_its_pushes_and_costs_more(name):
+    """The global optimum keeps the planned cones in every disturbed state; it costs more than
+    without pushes, less than the fixed squeeze of one weight per finger (notes: 0.44-0.86)."""
+    grasp = shipped(name)
+    res = friction_result(grasp, 0.5, G, margin=2.0, push=P)
+    plain = friction_result(grasp, 0.5, G, margin=2.0)
+    squeeze = friction_result(grasp, 0.5, G, margin=2.0, min_normal=grasp.weight(G))
+    assert res.feasible
+    assert plain.cost < res.cost < squeeze.cost
+    model = FrictionModel(grasp, 0.5, G, margin=2.0, push=P)
+    u = res.push_direction
+    for f in model.disturbed_forces(u, res.forces):
+        assert (model.friction_usage(f) <= 0.5 * (1 + 1e-6)).all()
+    fr = res.friction
+    assert fr.push == P and fr.response == "min_norm"
+    assert fr.push_capacity == pytest.approx(P, rel=1e-5)  # the least force is tight at P
+    assert (fr.worst_usage >= fr.friction_usage - 1e-12).all()
+    assert fr.worst_usage.max() == pytest.approx(0.5, rel=1e-5)
+
+
+def _bisect_capacity(model, u, forces):
+    """The largest P whose pushed states keep the planned cones, by bisection."""
+
+    def holds(p):  # every contact pushes and stays within mu / S (the squeeze is a rest constraint)
+        return all(
+            (model.normal_forces(f) >= 0).all() and (model.friction_usage(f) <= 1 / model.margin + 1e-12).all()
+            for f in model.disturbed_forces(u, forces, p)
+        )
+
+    lo, hi = 0.0, 1.0
+    while holds(hi):
+        lo, hi = hi, 2 * hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if holds(mid) else (lo, mid)
+    return lo
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_push_capacity_matches_bisection(name):
+    """The exact ray exit equals bisection on the planned cones, for squeezed and plain forces."""
+    grasp = shipped(name)
+    for kwargs in ({"min_normal": grasp.weight(G)}, {"min_normal": 0.5 * grasp.weight(G), "push": 0.2}):
+        model = FrictionModel(grasp, 0.5, G, margin=2.0, **kwargs)
+        for u in fibonacci_sphere(6):
+            sol = model.solve(u)
+            if not sol.feasible:
+                continue
+            cap = model.push_capacity(u, sol.forces)
+            assert cap == pytest.approx(_bisect_capacity(model, u, sol.forces), abs=1e-6)
+
+
+def test_cli_json_reports_pushes(tmp_path):
+    """schema 3: posture.push, response, push_capacity; worst_usage per force."""
+    out = tmp_path / "egg.json"
+    r = run_cli("solve", "--object", "egg", "--mu", "0.5", "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    post = doc["posture"]
+    assert doc["schema_version"] == 3
+    assert post["push"] == 0.3 and post["response"] == "min_norm" and post["min_normal"] == 0.0
+    assert post["push_capacity"] == pytest.approx(0.3, rel=1e-5)
+    usage = [f["worst_usage"] for f in doc["forces"]]
+    assert len(usage) == 3 and max(usage) == pytest.approx(1 / post["margin"], rel=1e-5)
+    assert all(f["worst_usage"] >= f["friction_usage"] for f in doc["forces"])
+    off = tmp_path / "off.json"
+    r = run_cli("solve", "--object", "egg", "--mu", "0.5", "--push", "0", "--margin", "1", "--json", str(off))
+    assert r.returncode == 0, r.stderr
+    plain = json.loads(off.read_text())["posture"]
+    grasp = shipped("egg")
+    assert plain["push"] == 0.0
+    assert plain["cost"] == pytest.approx(friction_result(grasp, 0.5, G).cost, rel=1e-12)
+
+
+@pytest.mark.parametrize("bad", ["-0.1", "11", "nan", "x"])
+def test_cli_bad_push_exit_2(bad):
+    r = run_cli("solve", "--object", "egg", "--mu", "0.5", "--push", bad)
+    assert r.returncode == 2
+    assert r.stderr.startswith("error:") or "error:" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_planner_prefers_capacity_within_a_cost_tie():
+    """Costs within COST_TIE: the larger capacity first; beyond it, the cheaper first."""
+    from types import SimpleNamespace
+
+    from handpose.planner import COST_TIE, rank
+
+    def sol(cost, capacity, x):
+        fr = SimpleNamespace(push_capacity=capacity)
+        return SimpleNamespace(
+            posture=SimpleNamespace(cost=cost, friction=fr), contacts=SimpleNamespace(positions=[[x, 0, 0]])
+        )
+
+    a, b, c = sol(10.0, 0.3, 0), sol(10.0 * (1 + COST_TIE / 2), 0.5, 1), sol(10.0 * (1 + 3 * COST_TIE), 0.9, 2)
+    assert [s.contacts.positions[0][0] for s in rank([c, a, b])] == [1, 0, 2]
+    assert math.isfinite(COST_TIE)
+
+
+def test_a_grasp_over_a_torque_limit_under_a_push_is_not_planned():
+    """The box in the Allegro hand at S = 2: within the limits at rest, over them under a push."""
+    from handpose.pipeline import _disturbed_model, solve
+    from handpose.scene import Scene
+    from handpose.torques import torque_map
+
+    over = solve(Scene(object="box", mu=0.5, hand="allegro_right", margin=2.0, push=P))
+    assert not over.realized and not over.hand.torque_ok
+    assert "under a push of 0.3 M g" in over.reason
+    fine = solve(Scene(object="box", mu=0.5, hand="allegro_right", margin=1.5, push=P))
+    assert fine.realized
+    tm = torque_map(fine.hand, fine.contacts)
+    post = fine.posture
+    model = _disturbed_model(post, tm, G)
+    for f in model.disturbed_forces(post.push_direction, post.forces):
+        assert (np.abs(tm.torques(post.push_direction, G, f)) <= tm.limits * (1 + 1e-9)).all()
+    assert post.friction.push_capacity >= P * (1 - 1e-6)
