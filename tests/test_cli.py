@@ -20,10 +20,10 @@ def solve_json(*args: str, cwd: Path | None = None) -> dict:
     return json.loads(r.stdout)
 
 
-def test_json_has_the_schema_2_fields():
+def test_json_has_the_schema_3_fields():
     """Every field the schema promises is there, with the right shapes and units."""
     doc = solve_json("--object", "box")
-    assert doc["schema_version"] == 2
+    assert doc["schema_version"] == 3
     assert doc["units"] == {"length": "m", "mass": "kg", "force": "N", "angle": "rad"}
     assert doc["gravity"] == 9.81
     o = doc["object"]
@@ -137,7 +137,7 @@ def test_json_file_is_written_atomically(tmp_path):
     out.write_text("old")
     r = run_cli("solve", "--object", "box", "--json", str(out), "--quiet")
     assert r.returncode == 0 and r.stdout == ""
-    assert json.loads(out.read_text())["schema_version"] == 2
+    assert json.loads(out.read_text())["schema_version"] == 3
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
 
 
@@ -354,7 +354,7 @@ def test_the_json_is_written_before_a_later_output_fails(tmp_path, monkeypatch, 
     out = tmp_path / "r.json"
     code = cli.main(["solve", "--object", "box", "--json", str(out), "--html", str(tmp_path / "p.html")])
     assert code == 2 and "No space left" in capsys.readouterr().err
-    assert json.loads(out.read_text())["schema_version"] == 2
+    assert json.loads(out.read_text())["schema_version"] == 3
 
 
 def test_an_infeasible_optimum_has_null_angles(tmp_path):

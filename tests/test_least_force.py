@@ -261,3 +261,21 @@ def test_a_grasp_over_a_torque_limit_under_a_push_is_not_planned():
     for f in model.disturbed_forces(post.push_direction, post.forces):
         assert (np.abs(tm.torques(post.push_direction, G, f)) <= tm.limits * (1 + 1e-9)).all()
     assert post.friction.push_capacity >= P * (1 - 1e-6)
+
+
+def test_scene_push_key(tmp_path):
+    """A scene's push is read as a number (not a boolean) and planned with; without mu it warns."""
+    from handpose.exceptions import HandposeWarning, InputError
+    from handpose.pipeline import solve
+    from handpose.scene import Scene, load_scene
+
+    path = tmp_path / "s.toml"
+    path.write_text('object = "egg"\nmu = 0.5\npush = 0.2\n')
+    scene = load_scene(path)
+    assert scene.push == 0.2
+    assert solve(scene).posture.friction.push == 0.2
+    path.write_text('object = "egg"\npush = true\n')
+    with pytest.raises(InputError):
+        load_scene(path)
+    with pytest.warns(HandposeWarning, match="push"):
+        solve(Scene(object="egg", push=0.2))

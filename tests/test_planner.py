@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from handpose.inputs import DEFAULT_MARGIN, DEFAULT_PUSH
 from handpose.pipeline import solve
 from handpose.planner import hand_reach, plan
 from handpose.scene import Scene
@@ -52,10 +53,13 @@ def test_each_grasp_is_the_solve_of_its_own_contacts(which, request):
 
 @pytest.mark.parametrize("which", ["egg_plan", "box_plan"])
 def test_ranking_is_sorted_and_stages_shrink(which, request):
-    """Grasps come best first; each stage keeps at most what the one before kept."""
+    """Grasps come best first (costs within COST_TIE by capacity); each stage keeps at most what the one before kept."""
+    from handpose.planner import COST_TIE, rank
+
     result = request.getfixturevalue(which)
     costs = [s.posture.cost for s in result.grasps]
-    assert costs == sorted(costs)
+    assert all(a <= b * (1 + COST_TIE) for a, b in zip(costs, costs[1:]))
+    assert [id(s) for s in rank(list(result.grasps))] == [id(s) for s in result.grasps]
     st = result.stages
     assert st["sampled"] == 200 >= st["feasible"] >= st["exact"] >= len(result.grasps)
     assert st["reachable"] >= st["torque_ok"] >= len(result.grasps)
@@ -99,15 +103,16 @@ def test_the_json_has_the_plan_fields(tmp_path):
     )
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
-    assert doc["kind"] == "plan" and doc["schema_version"] == 2 and doc["realized"] is True
-    assert set(doc["settings"]) == {"hand", "mu", "margin", "min_normal", "top", "candidates", "seed"}
+    assert doc["kind"] == "plan" and doc["schema_version"] == 3 and doc["realized"] is True
+    assert set(doc["settings"]) == {"hand", "mu", "margin", "min_normal", "push", "top", "candidates", "seed"}
     assert set(doc["stages"]) == {"sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"}
     assert [g["rank"] for g in doc["grasps"]] == [1, 2]
     solve_doc = json.loads(run_cli("solve", "--object", "egg", "--mu", "0.5", "--json", "-").stdout)
     for g in doc["grasps"]:
         assert set(g) >= {"contacts", "posture", "forces", "hand", "check"}
         assert set(g["posture"]) == set(solve_doc["posture"])
-        assert g["posture"]["margin"] == solve_doc["posture"]["margin"] == 2.0
+        assert g["posture"]["margin"] == solve_doc["posture"]["margin"] == DEFAULT_MARGIN
+        assert g["posture"]["push"] == solve_doc["posture"]["push"] == DEFAULT_PUSH
         assert len(g["forces"]) == 3 and g["hand"]["ok"] is True
     assert "rank" in r.stdout or doc["grasps"]
 

@@ -59,9 +59,13 @@ def test_isosceles_map_minimum_is_eq29():
 def test_map_minimum_matches_the_optimum(mu):
     """The grid's smallest V is within grid resolution of the solver's optimum, never below it.
 
-    (With friction the kinks of V make the grid's best up to ~2 % above the optimum.)
+    (With friction the kinks of V make the grid's best up to ~2 % above the optimum; planned
+    here with a squeeze of one weight per finger and no pushes, whose V is smoother.)
     """
-    sol = solve(Scene(object="cylinder", mu=mu))
+    from handpose.objects import load_object
+
+    squeeze = {"margin": 2.0, "min_normal": load_object("cylinder").mass * 9.81, "push": 0.0} if mu else {}
+    sol = solve(Scene(object="cylinder", mu=mu, **squeeze))
     pm = posture_map(sol)
     v, phi, theta = pm.minimum()
     assert v >= sol.posture.cost * (1 - 1e-9)

@@ -77,7 +77,7 @@ def test_the_papers_forces_fall(hand):
 
 def test_the_friction_optimum_without_margins_fails():
     """The plain optimum (forces on the cone edges, a finger at ~0 N) does not hold."""
-    sol = solved("sphere", "allegro_right", mu=MU, margin=1.0, min_normal=0.0)
+    sol = solved("sphere", "allegro_right", mu=MU, margin=1.0, min_normal=0.0, push=0.0)
     c = hsim.run_check(simulation_input(sol), cases=["nominal"]).case("nominal")
     assert not c.held
     assert c.lost_contacts

@@ -121,7 +121,7 @@ def test_torque_limits_move_the_posture_when_they_bind(tmp_path, held_box):
     The hand is turned rigidly with the object: the torques recomputed at the new placement
     are the plan's, and the configuration checks still hold.
     """
-    plain = {"mu": 0.5, "margin": 1.0, "min_normal": 0.0}  # the plain Coulomb model
+    plain = {"mu": 0.5, "margin": 1.0, "min_normal": 0.0, "push": 0.0}  # the plain Coulomb model
     free_sol = solve(Scene(object="box", hand="allegro_right", **plain))
     free = free_sol.hand.torques["joint_5.0"]
     limit = round(0.7 * abs(free), 5)

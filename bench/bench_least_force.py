@@ -1,0 +1,155 @@
+"""Choose the friction safety factor S by measurement: the least forces that hold pushes, simulated.
+
+Run: ``.venv/bin/python bench/bench_least_force.py [--margins 1.25,1.5,1.75,2] [--plans]``.
+For the shipped objects (mu 0.5) it solves each grasp with the default model (pushes of
+P = 0.3 M g along the six world axes, no fixed squeeze) at each S of the grid, and with
+the previous default (S = 2, a squeeze FN = M g per finger, no pushes), and runs
+``handpose.check`` (MuJoCo) in the Allegro hand and with three point fingers:
+
+1. V = sum |f|^2 of the plan and V / the previous default's;
+2. cases holding of the check's nine (nominal, mu -20 %, mass +20 %, 0.3 M g pushes);
+3. cases holding of 12 harder ones (0.45 M g pushes on the axes, 0.3 M g on the four
+   horizontal diagonals, mu -30 %, mass +40 %): the reserve;
+4. with ``--plans``: the top-5 grasps ``handpose plan`` returns with the hand, each checked
+   in the hand (nine cases), their costs and spread.
+
+The default S is the smallest of the grid with which every shipped grasp (hand and points)
+and every top-5 planned one holds 9/9.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+import warnings
+
+from handpose.pipeline import check, solve
+from handpose.planner import plan
+from handpose.scene import Scene
+from handpose.sim import Case
+
+SHIPPED = ("box", "sphere", "cylinder", "egg", "bottle")
+MU = 0.5
+PUSH = 0.3
+HANDS = ("allegro_right", "none")
+
+
+def harder_cases() -> tuple[Case, ...]:
+    """The 12 harder cases: stronger pushes on the axes, diagonal pushes, less friction, more mass."""
+    cases = []
+    for k, axis in enumerate("xyz"):
+        for sign, text in ((1.0, "+"), (-1.0, "-")):
+            p = [0.0, 0.0, 0.0]
+            p[k] = sign * 0.45
+            cases.append(Case(f"push0.45{text}{axis}", push=(p[0], p[1], p[2])))
+    d = PUSH / math.sqrt(2.0)
+    for sx, sy in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+        cases.append(Case(f"push0.3diag{sx:+d}{sy:+d}", push=(sx * d, sy * d, 0.0)))
+    cases.append(Case("mu-30%", mu_factor=0.7))
+    cases.append(Case("mass+40%", mass_factor=1.4))
+    return tuple(cases)
+
+
+def _held(sol, cases=None) -> int | None:
+    if not sol.realized:
+        return None
+    return sum(c.held for c in check(sol, cases).check.cases)
+
+
+def _text(held: int | None, total: int) -> str:
+    return "  n/a" if held is None else f"{held:>2}/{total}"
+
+
+def settings_of(margin: float | None) -> dict:
+    """Scene settings: None is the previous default (S 2, FN = M g, no pushes)."""
+    if margin is None:
+        return {"mu": MU, "margin": 2.0, "push": 0.0}
+    return {"mu": MU, "margin": margin, "min_normal": 0.0, "push": PUSH}
+
+
+def shipped(margins: list[float]) -> dict:
+    """Rows per (setting, object, fingers): V, held 9, held 12."""
+    hard = harder_cases()
+    rows = {}
+    for label, margin in [("today", None)] + [(f"S {m:g}", m) for m in margins]:
+        for obj in SHIPPED:
+            for hand in HANDS:
+                extra = settings_of(margin)
+                if margin is None:
+                    from handpose.objects import load_object
+
+                    extra["min_normal"] = load_object(obj).mass * 9.81
+                sol = solve(Scene(object=obj, hand=hand, **extra))
+                V = sol.posture.cost if sol.posture.feasible else None
+                rows[label, obj, hand] = (V, _held(sol), _held(sol, hard), sol.reason)
+    return rows
+
+
+def print_shipped(rows: dict, margins: list[float]) -> None:
+    print(f"== shipped grasps, mu {MU}: V [N^2], V / today's (S 2, FN = M g, no push), cases held")
+    print("   9: the check's cases; 12: the harder ones; hand: Allegro, points: three point fingers")
+    print(f"{'setting':<8} {'object':<9} {'V':>8} {'ratio':>6} {'hand 9':>7} {'pts 9':>6} {'hand 12':>8} {'pts 12':>7}")
+    for label in ["today"] + [f"S {m:g}" for m in margins]:
+        tot = [0, 0, 0, 0]
+        for obj in SHIPPED:
+            Vh, h9, h12, reason = rows[label, obj, "allegro_right"]
+            Vp, p9, p12, _ = rows[label, obj, "none"]
+            V0 = rows["today", obj, "none"][0]
+            ratio = f"{Vp / V0:6.2f}" if Vp is not None and V0 else "   n/a"
+            for i, v in enumerate((h9, p9, h12, p12)):
+                tot[i] += v or 0
+            V = f"{Vp:8.3f}" if Vp is not None else "    none"
+            line = f"{label:<8} {obj:<9} {V} {ratio} {_text(h9, 9):>7} {_text(p9, 9):>6} {_text(h12, 12):>8} {_text(p12, 12):>7}"
+            if h9 is None and reason:
+                line += f"  (hand: {reason[:70]})"
+            print(line)
+        n = len(SHIPPED)
+        print(
+            f"{label:<8} {'total':<9} {'':>8} {'':>6} {tot[0]:>3}/{9 * n} {tot[1]:>3}/{9 * n} "
+            f"{tot[2]:>4}/{12 * n} {tot[3]:>4}/{12 * n}"
+        )
+
+
+def plans(margins: list[float], top: int) -> None:
+    print(f"\n== top-{top} planned grasps with the Allegro hand (handpose plan), each checked in the hand")
+    print(f"{'setting':<8} {'object':<9} {'V of the top grasps [N^2]':<44} {'spread':>7}  held of 9")
+    for label, margin in [("today", None)] + [(f"S {m:g}", m) for m in margins]:
+        for obj in SHIPPED:
+            extra = settings_of(margin)
+            if margin is None:
+                extra.pop("min_normal", None)  # the planner's previous default: FN = M g
+                from handpose.objects import load_object
+
+                extra["min_normal"] = load_object(obj).mass * 9.81
+            t = time.perf_counter()
+            result = plan(Scene(object=obj, hand="allegro_right", **extra), top=top)
+            costs = [s.posture.cost for s in result.grasps]
+            held = [_held(s) for s in result.grasps]
+            spread = (max(costs) / min(costs) - 1) * 100 if costs else math.nan
+            print(
+                f"{label:<8} {obj:<9} {' '.join(f'{c:.4g}' for c in costs):<44} {spread:6.2f}%  "
+                f"{' '.join(_text(h, 9) for h in held)}  ({time.perf_counter() - t:.0f} s)",
+                flush=True,
+            )
+
+
+def main() -> None:
+    """Run and print the grid."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--margins", default="1.25,1.5,1.75,2", help="the grid of S")
+    parser.add_argument("--plans", action="store_true", help="also plan and check the top grasps")
+    parser.add_argument("--top", type=int, default=5)
+    args = parser.parse_args()
+    margins = [float(m) for m in args.margins.split(",")]
+    warnings.simplefilter("ignore")
+    t = time.perf_counter()
+    rows = shipped(margins)
+    print_shipped(rows, margins)
+    if args.plans:
+        plans(margins, args.top)
+    print(f"\n({time.perf_counter() - t:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
