@@ -37,10 +37,14 @@ class RobustReference:
     every state, tau = gravity (-g u) + contact f.
     """
 
-    def __init__(self, grasp, mu, margin, push, torques=None):
+    def __init__(self, grasp, mu, margin, push, torques=None, stiffness=None):
         self.grasp, self.mu, self.push, self.torques = grasp, mu / margin, push, torques
         self.L = np.asarray(grasp.L)
-        self.Lp = np.linalg.pinv(self.L)
+        if stiffness is None:
+            self.Lp = np.linalg.pinv(self.L)
+        else:  # springs K at the contacts: the object's twist x with L K L^T x = w, forces K L^T x
+            K = stiffness
+            self.Lp = K @ self.L.T @ np.linalg.inv(self.L @ K @ self.L.T)
         self.inward = -np.asarray(grasp.contacts.normals)
 
     def states(self, u):
@@ -279,3 +283,78 @@ def test_scene_push_key(tmp_path):
         load_scene(path)
     with pytest.warns(HandposeWarning, match="push"):
         solve(Scene(object="egg", push=0.2))
+
+
+def _spd(rng, n):
+    A = rng.normal(size=(3 * n, 3 * n))
+    return A @ A.T + 3 * n * np.eye(3 * n)
+
+
+def test_stiffness_response_balances_and_is_min_norm_for_equal_springs():
+    """L R = support for any stiffness; R = Phi (the minimum-norm map) when K is a multiple of I."""
+    from handpose.friction import stiffness_response
+
+    grasp = shipped("bottle")
+    rng = np.random.default_rng(1)
+    R = stiffness_response(grasp, _spd(rng, grasp.n))
+    np.testing.assert_allclose(np.asarray(grasp.L) @ R, np.asarray(grasp.support), atol=1e-12)
+    np.testing.assert_allclose(stiffness_response(grasp, 7.0 * np.eye(9)), grasp.force_map, atol=1e-12)
+
+
+def test_stiffness_robust_forces_match_an_independent_program():
+    """With a stiffness-weighted response V and the forces equal cvxpy's program."""
+    grasp = shipped("egg")
+    K = _spd(np.random.default_rng(2), grasp.n)
+    model = FrictionModel(grasp, 0.5, G, margin=1.5, push=P, stiffness=K)
+    assert model.response == "stiffness"
+    ref = RobustReference(grasp, 0.5, 1.5, P, stiffness=K)
+    compared = 0
+    for u in fibonacci_sphere(10):
+        value, forces = ref.solve(u)
+        sol = model.solve(u)
+        assert sol.feasible == (value is not None)
+        if value is not None:
+            compared += 1
+            assert sol.cost == pytest.approx(value, rel=1e-6)
+            np.testing.assert_allclose(sol.forces, forces, atol=1e-4 * grasp.weight(G))
+    assert compared >= 5
+
+
+def test_contact_stiffness_is_joints_in_series_with_pads():
+    """A force at the contacts moves them by the joints' and the pads' compliance together."""
+    from handpose.torques import contact_stiffness
+
+    rng = np.random.default_rng(4)
+    J = rng.normal(size=(12, 9)) * 0.05  # (joints, 3n): the transposed Jacobian
+    tm = TorqueMap(tuple("abcdefghijkl"), np.zeros((12, 3)), J, np.ones(12))
+    K = contact_stiffness(tm, 10.0, 5e4)
+    f = rng.normal(size=9)
+    dq = J.T.T @ f / 10.0  # each joint turns by its torque J^T f over kp
+    moved = J.T @ dq + f / 5e4  # the contact points: through the joints, plus the pads
+    np.testing.assert_allclose(np.linalg.solve(K, f), moved, rtol=1e-10)
+
+
+def test_the_hand_plans_with_its_stiffness():
+    """With a hand the response is the stiffness-weighted one by default, min_norm on request."""
+    from handpose.pipeline import _disturbed_model, solve
+    from handpose.scene import Scene
+    from handpose.torques import torque_map
+
+    sol = solve(Scene(object="egg", mu=0.5, hand="allegro_right"))
+    fr = sol.posture.friction
+    assert sol.realized and fr.response == "stiffness" and fr.push_capacity >= P * (1 - 1e-6)
+    tm = torque_map(sol.hand, sol.contacts)
+    model = _disturbed_model(sol.posture, tm, G)
+    assert model.response == "stiffness"
+    u = sol.posture.push_direction
+    for f in model.disturbed_forces(u, sol.posture.forces):
+        assert (model.friction_usage(f) <= 1 / fr.margin + 1e-6).all()
+        assert (np.abs(tm.torques(u, G, f)) <= tm.limits * (1 + 1e-9)).all()
+    plain = solve(Scene(object="egg", mu=0.5, hand="allegro_right", response="min_norm"))
+    assert plain.posture.friction.response == "min_norm"
+    assert plain.posture.cost != sol.posture.cost  # another response, another optimum
+
+
+def test_cli_stiffness_needs_a_hand():
+    r = run_cli("solve", "--object", "egg", "--mu", "0.5", "--response", "stiffness")
+    assert r.returncode == 2 and "needs a hand" in r.stderr and "Traceback" not in r.stderr

@@ -101,6 +101,12 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
         "default 0.3, 0: none)",
     )
     p.add_argument(
+        "--response",
+        choices=("min_norm", "stiffness"),
+        help="how the forces answer a push: weighted by the hand's stiffness (default with --hand) or "
+        "the minimum-norm change (default without)",
+    )
+    p.add_argument(
         "--torque-limits",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -261,6 +267,7 @@ def _scene_from_args(args: argparse.Namespace) -> Any:
         margin=args.margin,
         min_normal=args.min_normal,
         push=args.push,
+        response=args.response,
         torque_limits=args.torque_limits,
         hand=args.hand,
         title=args.title,

@@ -70,6 +70,7 @@ STARTS = 8  # local minima of the sweep refined, at most
 PRUNE = 1.25  # a local minimum of the sweep this many times the best refined value is not refined
 MM_ITERATIONS = 60
 EXTRAPOLATIONS = 6  # doublings of a refinement step tried along itself
+BACKTRACKS = 8  # with pushes: halvings of a refinement step tried until the exact cost falls
 MARGIN_RANGE = (1.0, 100.0)  # friction safety factor S
 MIN_NORMAL_WEIGHTS = 1000.0  # largest squeeze, in object weights
 
@@ -95,7 +96,8 @@ class FrictionDetails:
         reason: why no posture is feasible, or None.
         push: P [Mg]: the forces were planned to hold pushes of P M g along the six world
             axes (0: no pushes).
-        response: how a push changes the forces: ``"min_norm"``, the minimum-norm response.
+        response: how a push changes the forces: ``"min_norm"`` (the minimum-norm response)
+            or ``"stiffness"`` (weighted by the hand's stiffness, :func:`stiffness_response`).
         push_capacity: the largest push [Mg] the planned forces hold in the model
             (:meth:`FrictionModel.push_capacity`), or None.
         worst_usage: (n,) each contact's largest friction usage at rest and under the
@@ -215,6 +217,29 @@ class _Rows:
         return H
 
 
+def stiffness_response(grasp: Grasp, K: np.ndarray) -> np.ndarray:
+    """(3n, 3) the forces' change per unit push (in M g, at the COM) of contacts with stiffness K.
+
+    The object moves by a small twist x; contact i's point by ``L_i^T x`` and its force by
+    ``-K_i L_i^T x`` (the classic grasp-stiffness model, Cutkosky and Kao 1989). Balance
+    against the push's wrench w gives ``df = -K L^T (L K L^T)^-1 w``; with K = I it is the
+    minimum-norm ``-L^+ w``.
+
+    Raises:
+        NumericalError: K is not symmetric positive definite, or the grasp is stiff in no
+            direction of some twist.
+    """
+    L = np.asarray(grasp.L)
+    K = np.asarray(K, dtype=float)
+    try:
+        np.linalg.cholesky(0.5 * (K + K.T))
+        LKL = L @ K @ L.T
+        np.linalg.cholesky(LKL)
+    except np.linalg.LinAlgError as err:
+        raise NumericalError("the contact stiffness is not positive definite") from err
+    return K @ L.T @ np.linalg.solve(LKL, np.asarray(grasp.support))
+
+
 def push_vectors(U: np.ndarray, push: float) -> np.ndarray:
     """(B, 6, 3) the pushes ``+-P`` times each world axis (x, y, z), in the mesh frame.
 
@@ -254,6 +279,9 @@ class FrictionModel:
             P M g at the COM along each of the six world axes at the posture (the axes of
             :func:`handpose.posture.rotation_to_world`, as the check applies them); each
             push is met by the minimum-norm response ``-P M g Phi d``. 0: no pushes.
+        stiffness: (3n, 3n) the contacts' stiffness [N/m], mesh axes (a hand's,
+            :func:`handpose.torques.contact_stiffness`): a push is then met by the
+            stiffness-weighted response (:func:`stiffness_response`), not the minimum-norm one.
     """
 
     def __init__(
@@ -266,6 +294,7 @@ class FrictionModel:
         min_normal: float = 0.0,
         torques: TorqueMap | None = None,
         push: float = 0.0,
+        stiffness: np.ndarray | None = None,
     ):
         self.grasp = grasp
         self.g = check_gravity(g)
@@ -278,10 +307,11 @@ class FrictionModel:
         self.fn = self.min_normal / self.Mg  # the squeeze in units of Mg
         self.torques = torques
         self.push = check_push(push)
-        self.response = "min_norm"
+        self.response = "min_norm" if stiffness is None else "stiffness"
         self.mu_plan = self.mu / self.margin  # the cones the forces are planned in
         self.N = internal_force_basis(np.asarray(grasp.L))  # (3n, k)
         self.Phi = np.asarray(grasp.force_map)  # (3n, 3): forces per unit Mg u
+        self.Phi_d = self.Phi if stiffness is None else stiffness_response(grasp, stiffness)  # to a push
         self._inward = -np.asarray(grasp.contacts.normals)
         frames = np.asarray(grasp.contacts.frames)
         self._tangents = frames[:, :, :2]
@@ -368,7 +398,7 @@ class FrictionModel:
         if self.push == 0:
             return _Rows(Su, Sy, s0, np.array(dims, dtype=np.int64), rest=len(Su), rest_cones=len(dims))
         Cd, ddims = self._cone_block()
-        Du, Dy, D0, Dd = Cd @ self.Fu, Cd @ self.Fy, np.zeros(len(Cd)), -Cd @ self.Phi
+        Du, Dy, D0, Dd = Cd @ self.Fu, Cd @ self.Fy, np.zeros(len(Cd)), -Cd @ self.Phi_d
         if self.torques is not None:
             Tu, Ty, t0 = self._torque_rows()
             Td = self._torque_push_rows()
@@ -391,7 +421,7 @@ class FrictionModel:
     def _torque_push_rows(self) -> np.ndarray:
         """Rows ``-+ tau`` of the response ``-Phi d`` to a unit push d (units as :meth:`_torque_rows`)."""
         tm = self.torques
-        tau_d = -self.Mg * tm.contact @ self.Phi / (self.Mg * self.grasp.object.size)
+        tau_d = -self.Mg * tm.contact @ self.Phi_d / (self.Mg * self.grasp.object.size)
         return np.vstack([-tau_d, tau_d])
 
     def _torque_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -578,7 +608,7 @@ class FrictionModel:
         """
         P = self.push if push is None else push
         D = push_vectors(np.asarray(u, dtype=float)[None], P)[0]  # (6, 3)
-        response = -(D @ self.Phi.T) * self.Mg
+        response = -(D @ self.Phi_d.T) * self.Mg
         return (np.ravel(forces)[None] + response).reshape(6, self.n, 3)
 
     def worst_usage(self, u: np.ndarray, forces: np.ndarray) -> np.ndarray:
@@ -603,7 +633,7 @@ class FrictionModel:
         f = np.ravel(forces) / self.Mg
         C, dims = self._cone_block()
         units = push_vectors(u[None], 1.0)[0]  # (6, 3)
-        x0, x1 = C @ f, -(C @ self.Phi) @ units.T  # (m,), (m, 6): rows per unit P
+        x0, x1 = C @ f, -(C @ self.Phi_d) @ units.T  # (m,), (m, 6): rows per unit P
         if self.torques is not None:
             scale = self.Mg * self.grasp.object.size
             tau = self.torques.torques(u, self.g, forces) / scale
@@ -962,10 +992,18 @@ def _refine(model: FrictionModel, u0: np.ndarray, cost0: float) -> tuple[np.ndar
         w, value = model.tangent_step(omega)
         solves += 1
         if w is not None and model.push > 0:
-            # the step froze the pushes at omega's axes: only the exact cost at w counts
-            sol = model.solve(Q @ (w / np.linalg.norm(w)))
-            solves += 1
-            value = math.inf if sol.cost is None else sol.cost / model.Mg**2
+            # the step froze the pushes at omega's axes: only the exact cost counts, along
+            # the step shortened until it falls (the frozen axes are right to first order)
+            target = w / np.linalg.norm(w)
+            for _ in range(BACKTRACKS):
+                sol = model.solve(Q @ target)
+                solves += 1
+                value = math.inf if sol.cost is None else sol.cost / model.Mg**2
+                if value < cost:
+                    w = target
+                    break
+                target = omega + 0.5 * (target - omega)
+                target /= np.linalg.norm(target)
         if w is None or value > cost * (1 + tol.refine):
             break  # no feasible step, or no descent (numerical floor)
         new = w / np.linalg.norm(w)
@@ -1105,6 +1143,7 @@ def friction_result(
     torques: TorqueMap | None = None,
     starts: np.ndarray | None = None,
     push: float = 0.0,
+    stiffness: np.ndarray | None = None,
 ) -> PostureResult:
     """The friction model's posture result: optimal over the sphere, or at a given posture.
 
@@ -1118,12 +1157,16 @@ def friction_result(
         torques: a hand's joint torques as a linear map, to keep within their limits.
         starts: (k, 3) extra push directions for the search to try.
         push: P [Mg]: hold pushes of P M g along the six world axes too (0: none).
+        stiffness: (3n, 3n) the contacts' stiffness (a hand's), for the stiffness-weighted
+            response to the pushes; None: the minimum-norm response.
 
     Returns:
         A PostureResult with ``model="friction"`` and ``friction`` details; ``feasible``
         False (with a reason) when no force distribution can hold the object.
     """
-    model = FrictionModel(grasp, mu, g, margin=margin, min_normal=min_normal, torques=torques, push=push)
+    model = FrictionModel(
+        grasp, mu, g, margin=margin, min_normal=min_normal, torques=torques, push=push, stiffness=stiffness
+    )
     return _result(model, posture, starts)
 
 

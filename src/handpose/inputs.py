@@ -25,7 +25,7 @@ DEFAULT_DENSITY = 1000.0  # [kg/m^3] water; used when neither mass nor density i
 # cones narrowed by a friction safety factor S, and no fixed squeeze. S is the smallest
 # value of the grid in bench/bench_least_force.py with which every shipped grasp and every
 # top-5 planned one held in all nine simulated cases (README "Margins").
-DEFAULT_MARGIN = 2.0
+DEFAULT_MARGIN = 1.75
 DEFAULT_MIN_NORMAL_WEIGHTS = 0.0  # [Mg] per contact
 DEFAULT_PUSH = 0.3  # [Mg] pushes along the six world axes the forces must hold (the check's)
 

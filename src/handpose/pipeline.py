@@ -165,13 +165,16 @@ def solve_object(obj: RigidObject, scene: Scene, timings: dict[str, float] | Non
 
 
 def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[PostureResult, Any]:
-    """The joint torques holding the planned forces; over the limits, the torque-limited posture.
+    """The joint torques holding the planned forces; the posture again with the hand's torques and stiffness.
 
-    Stages: the friction optimum (no torque limits) places the object; the IK puts the hand
-    on it; the torques follow. When a joint is over its limit, the posture search runs
-    again with the torque limits as constraints, the hand kept rigid with the object (its
-    configuration relative to the object does not depend on the posture: the wrist is
-    free), and the hand is turned with the object to the new posture.
+    Stages: the friction optimum (no torque limits, the minimum-norm response to pushes)
+    places the object; the IK puts the hand on it; the torques follow. With pushes (and the
+    ``stiffness`` response, the default with a hand) or when a joint is over its limit at
+    rest or under a push, the posture search runs again with the hand's stiffness weighting
+    the response to the pushes and the torque limits as constraints in every state, the
+    hand kept rigid with the object (its configuration relative to the object does not
+    depend on the posture: the wrist is free), and the hand is turned with the object to
+    the new posture. When that search finds nothing, the first posture is kept and judged.
     """
     from .friction import friction_result
     from .tolerances import tol
@@ -179,19 +182,21 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
 
     tm = torque_map(hand, posture.grasp.contacts)
     tau = tm.torques(posture.push_direction, g, posture.forces)
+    fr = posture.friction
     over = _over_limits(posture, tm, g) if posture.feasible else False
-    limited = posture.friction is not None and posture.mode == "optimal" and scene.torque_limits
-    if over and limited:
-        fr = posture.friction
+    optimal = fr is not None and posture.mode == "optimal" and posture.feasible
+    stiff = optimal and fr.push > 0 and planning_response(scene) == "stiffness"
+    if optimal and (stiff or (over and scene.torque_limits)):
         better = friction_result(
             posture.grasp,
             fr.mu,
             g,
             margin=fr.margin,
             min_normal=fr.min_normal,
-            torques=tm,
+            torques=tm if scene.torque_limits else None,
             starts=posture.push_direction[None],
             push=fr.push,
+            stiffness=_hand_stiffness(posture.grasp, tm) if stiff else None,
         )
         if better.feasible:
             posture, hand = better, hand.moved(better.object_pose)
@@ -229,12 +234,35 @@ def _pushed_torques(posture: PostureResult, tm: Any, g: float) -> tuple[str, flo
 
 
 def _disturbed_model(posture: PostureResult, tm: Any, g: float) -> Any:
+    """The posture's friction model with the hand's torque limits (and its response to pushes)."""
     from .friction import FrictionModel
 
     fr = posture.friction
+    stiffness = _hand_stiffness(posture.grasp, tm) if fr.response == "stiffness" else None
     return FrictionModel(
-        posture.grasp, fr.mu, g, margin=fr.margin, min_normal=fr.min_normal, torques=tm, push=fr.push
+        posture.grasp,
+        fr.mu,
+        g,
+        margin=fr.margin,
+        min_normal=fr.min_normal,
+        torques=tm,
+        push=fr.push,
+        stiffness=stiffness,
     )
+
+
+def _hand_stiffness(grasp: Grasp, tm: Any) -> np.ndarray:
+    """(3n, 3n) the contacts' stiffness in the hand the check simulates [N/m], mesh axes.
+
+    The joints' stiffness is the check's controller gain; a pad contact's is MuJoCo's for
+    its ``solref`` time constant with the object's mass, ``M / (d_max t_c)^2``.
+    """
+    from .sim import SimSettings
+    from .torques import contact_stiffness
+
+    s = SimSettings()
+    pad = grasp.object.mass / (s.contact_dmax * s.contact_timeconst) ** 2
+    return contact_stiffness(tm, s.joint_stiffness, pad)
 
 
 def _over_limits(posture: PostureResult, tm: Any, g: float) -> bool:
@@ -278,6 +306,10 @@ def _check_margins(scene: Scene) -> None:
         number("min_normal", scene.min_normal, (0.0, math.inf), "N")
     if scene.push is not None:
         check_push(scene.push)
+    if scene.response is not None and scene.response not in RESPONSES:
+        raise InputError(f"unknown response '{scene.response}'; known: {', '.join(RESPONSES)}")
+    if scene.response == "stiffness" and scene.hand in (None, "none"):
+        raise InputError("the stiffness response needs a hand (--hand): without one the response is min_norm")
     if scene.mu is None and (scene.margin is not None or scene.min_normal is not None or scene.push is not None):
         warnings.warn(
             "margin, min_normal and push plan friction grasps (--mu); the paper's push-or-pull model has no "
@@ -296,6 +328,16 @@ def planning_margins(scene: Scene, weight: float) -> tuple[float, float]:
     margin = DEFAULT_MARGIN if scene.margin is None else scene.margin
     min_normal = DEFAULT_MIN_NORMAL_WEIGHTS * weight if scene.min_normal is None else scene.min_normal
     return margin, min_normal
+
+
+RESPONSES = ("min_norm", "stiffness")
+
+
+def planning_response(scene: Scene) -> str:
+    """How the forces answer a push: the scene's, else ``stiffness`` with a hand, ``min_norm`` without."""
+    if scene.response is not None:
+        return scene.response
+    return "min_norm" if scene.hand in (None, "none") else "stiffness"
 
 
 def planning_push(scene: Scene) -> float:

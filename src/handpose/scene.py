@@ -11,6 +11,7 @@ A scene holds the same keys as ``handpose solve``'s flags::
     hand = "allegro_right"         # or "none"
     mu = 0.5                       # friction coefficient, or one per contact: [0.5, 0.5, 0.8]
     push = 0.3                     # [Mg] pushes along the world axes to hold (friction model)
+    response = "stiffness"         # or "min_norm": how the forces answer a push
     method = "closed_form"         # or "numeric" (frictionless model only)
     title = "Box in an Allegro hand"
 """
@@ -52,6 +53,8 @@ class Scene:
             None for the default (0: no fixed squeeze).
         push: P [Mg]: friction grasps also hold pushes of P M g at the COM along the six
             world axes, or None for the default (0.3, the check's); 0 turns them off.
+        response: how the forces answer a push: ``"stiffness"`` (weighted by the hand's
+            stiffness; the default with a hand) or ``"min_norm"`` (the default without).
         torque_limits: with a hand and friction, keep the joint torques within the hand's
             limits in the posture search (on by default).
         method: ``"closed_form"`` or ``"numeric"`` (frictionless model).
@@ -70,6 +73,7 @@ class Scene:
     margin: float | None = None
     min_normal: float | None = None
     push: float | None = None
+    response: str | None = None
     torque_limits: bool = True
     method: str = "closed_form"
     title: str | None = None
@@ -134,7 +138,7 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
                 f"scene key 'torque_limits' must be true or false, got {data['torque_limits']!r}"
             )
         values["torque_limits"] = data["torque_limits"]
-    for key in ("hand", "method", "title"):
+    for key in ("hand", "method", "title", "response"):
         if key in data:
             if not isinstance(data[key], str):
                 raise InputError(f"scene key '{key}' must be a string, got {data[key]!r}")

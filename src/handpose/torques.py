@@ -112,3 +112,21 @@ def torque_map(hand_result: HandResult, contacts: ContactSet) -> TorqueMap:
     block = np.kron(np.eye(n), R)  # mesh-axes forces -> world forces, contact by contact
     limits = np.array([hand.spec.torque_limits[j] for j in hand.actuated])
     return TorqueMap(tuple(hand.actuated), G, JT @ block, limits)
+
+
+def contact_stiffness(tm: TorqueMap, joint_stiffness: float, contact_stiffness: float) -> np.ndarray:
+    """(3n, 3n) the stiffness of the contacts [N/m], mesh axes: each finger's joints in series with its pad.
+
+    A force f at the contacts turns the joints by ``K_q^-1 J^T f`` (K_q = joint_stiffness I,
+    J^T = ``tm.contact``) and moves the contact points by ``J K_q^-1 J^T f``; the pad adds
+    ``f / contact_stiffness``. The stiffness is the inverse of the summed compliance (Cutkosky
+    and Kao 1989, without the change of the Jacobian with the joint angles).
+
+    Args:
+        tm: the hand's torque map (its contact part is the fingertips' transposed Jacobian).
+        joint_stiffness: each joint's stiffness [N m/rad] (the controller's kp).
+        contact_stiffness: each pad contact's stiffness [N/m].
+    """
+    J = np.asarray(tm.contact)
+    compliance = J.T @ J / joint_stiffness + np.eye(J.shape[1]) / contact_stiffness
+    return np.linalg.inv(compliance)
