@@ -9,7 +9,9 @@ Run: ``make bench`` or ``.venv/bin/python bench/bench_check.py``. For the shippe
    - the paper's optimum (push or pull: two fingers would have to pull),
    - the paper's posture with the friction model and the default margins,
    - the friction optimum without margins (S = 1, FN = 0),
-   - the friction optimum with the default margins (what ``handpose solve --mu`` plans).
+   - the previous default: a squeeze of one weight per finger, S = 2, no pushes,
+   - the friction optimum with the default margins (what ``handpose solve --mu`` plans:
+     pushes of 0.3 M g, S = 1.75, no fixed squeeze).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import math
 import time
 import warnings
 
-from handpose.inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS
+from handpose.inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS, DEFAULT_PUSH
 from handpose.pipeline import check, solve
 from handpose.scene import Scene
 from handpose.sim import SimModel, default_cases
@@ -62,18 +64,20 @@ def _held(sol) -> str:
 def comparison() -> None:
     print(
         f"\n== paper's posture vs the friction posture, mu {MU}; defaults S = {DEFAULT_MARGIN:g}, "
-        f"FN = {DEFAULT_MIN_NORMAL_WEIGHTS:g} Mg"
+        f"FN = {DEFAULT_MIN_NORMAL_WEIGHTS:g} Mg, pushes {DEFAULT_PUSH:g} Mg"
     )
     print("   cases holding of 9 (Allegro | point fingers); V = sum |f|^2 of the plan [N^2]")
     print(f"{'object':<9} {'plan':<34} {'V':>8} {'Allegro':>8} {'points':>7}")
     totals: dict[str, list[int]] = {}
     for obj in SHIPPED:
         paper = _solve(obj, "none")
+        weight = paper.object.mass * 9.81
         angles = (math.degrees(paper.posture.phi), math.degrees(paper.posture.theta))
         rows = [
             ("paper's optimum (fingers pull)", {}),
             ("paper's posture, friction + margins", {"mu": MU, "posture": angles}),
-            ("friction optimum, no margins", {"mu": MU, "margin": 1.0, "min_normal": 0.0}),
+            ("friction optimum, no margins", {"mu": MU, "margin": 1.0, "min_normal": 0.0, "push": 0.0}),
+            ("squeeze FN = M g, S 2, no pushes", {"mu": MU, "margin": 2.0, "min_normal": weight, "push": 0.0}),
             ("friction optimum + margins (default)", {"mu": MU}),
         ]
         for label, scene in rows:

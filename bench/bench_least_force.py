@@ -11,7 +11,10 @@ the previous default (S = 2, a squeeze FN = M g per finger, no pushes), and runs
 3. cases holding of 12 harder ones (0.45 M g pushes on the axes, 0.3 M g on the four
    horizontal diagonals, mu -30 %, mass +40 %): the reserve;
 4. with ``--plans``: the top-5 grasps ``handpose plan`` returns with the hand, each checked
-   in the hand (nine cases), their costs and spread.
+   in the hand (nine cases), their costs and spread;
+5. with ``--responses``: how well each response model predicts the change of the pad
+   forces MuJoCo measures under each of the six pushes (|predicted - measured| / |measured|),
+   the minimum-norm one and the stiffness-weighted one, in the hand at the default S.
 
 The default S is the smallest of the grid with which every shipped grasp (hand and points)
 and every top-5 planned one holds 9/9.
@@ -27,7 +30,7 @@ import warnings
 from handpose.pipeline import check, solve
 from handpose.planner import plan
 from handpose.scene import Scene
-from handpose.sim import Case
+from handpose.sim import Case, default_cases
 
 SHIPPED = ("box", "sphere", "cylinder", "egg", "bottle")
 MU = 0.5
@@ -134,16 +137,64 @@ def plans(margins: list[float], top: int) -> None:
             )
 
 
+def responses() -> None:
+    import numpy as np
+
+    from handpose.pipeline import _hand_stiffness
+    from handpose.torques import torque_map
+
+    print("\n== response to a push: |predicted - measured change of the pad forces| / |measured|, in the hand")
+    print(f"{'object':<9} {'min_norm (median, range)':<28} {'stiffness (median, range)':<28}")
+    every: dict[str, list[float]] = {"min_norm": [], "stiffness": []}
+    for obj in SHIPPED:
+        sol = solve(Scene(object=obj, mu=MU, hand="allegro_right"))
+        if not sol.realized:
+            print(f"{obj:<9} not realized: {sol.reason}")
+            continue
+        chk = check(sol).check
+        grasp, n = sol.grasp, sol.grasp.n
+        R = np.asarray(sol.hand.object_pose)[:3, :3]
+        L, support = np.asarray(grasp.L), np.asarray(grasp.support)
+        K = _hand_stiffness(grasp, torque_map(sol.hand, sol.contacts))
+        maps = {"min_norm": np.linalg.pinv(L), "stiffness": K @ L.T @ np.linalg.inv(L @ K @ L.T)}
+        F0 = np.asarray(chk.case("nominal").forces)
+        errors: dict[str, list[float]] = {k: [] for k in maps}
+        pushes = {c.name: np.asarray(c.push) for c in default_cases()}
+        for case in chk.cases:
+            if not case.name.startswith("push"):
+                continue
+            p_mesh = R.T @ (pushes[case.name] * grasp.weight(9.81))
+            measured = np.asarray(case.forces) - F0
+            for label, X in maps.items():
+                predicted = -(X @ (support @ p_mesh)).reshape(n, 3) @ R.T
+                errors[label].append(float(np.linalg.norm(predicted - measured) / np.linalg.norm(measured)))
+        cells = []
+        for label in maps:
+            e = errors[label]
+            every[label] += e
+            cells.append(f"{100 * np.median(e):5.1f} % ({100 * min(e):4.1f}-{100 * max(e):4.1f} %)")
+        print(f"{obj:<9} {cells[0]:<28} {cells[1]:<28}")
+    cells = [
+        f"{100 * np.median(e):5.1f} % ({100 * min(e):4.1f}-{100 * max(e):4.1f} %)" for e in every.values() if e
+    ]
+    if len(cells) == 2:
+        print(f"{'all':<9} {cells[0]:<28} {cells[1]:<28}")
+
+
 def main() -> None:
     """Run and print the grid."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--margins", default="1.25,1.5,1.75,2", help="the grid of S")
     parser.add_argument("--plans", action="store_true", help="also plan and check the top grasps")
     parser.add_argument("--top", type=int, default=5)
+    parser.add_argument("--responses", action="store_true", help="only measure the response models")
     args = parser.parse_args()
     margins = [float(m) for m in args.margins.split(",")]
     warnings.simplefilter("ignore")
     t = time.perf_counter()
+    if args.responses:
+        responses()
+        return
     rows = shipped(margins)
     print_shipped(rows, margins)
     if args.plans:

@@ -20,7 +20,7 @@ from .conftest import ROOT, run_cli
 
 pytest.importorskip("dask.distributed")
 
-SETTINGS = Settings(candidates=40, top=2)
+SETTINGS = Settings(candidates=40, top=2, push=0.0)  # the batch machinery: no pushes, more feasible candidates
 
 
 def _objects(folder: Path, count: int = 6) -> Path:
@@ -113,6 +113,8 @@ def test_a_killed_run_resumes_without_computing_an_object_twice(serial, tmp_path
         "40",
         "--top",
         "2",
+        "--push",
+        "0",
     ]
     proc = subprocess.Popen(
         [*cmd, "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
@@ -140,6 +142,8 @@ def test_a_killed_run_resumes_without_computing_an_object_twice(serial, tmp_path
         "40",
         "--top",
         "2",
+        "--push",
+        "0",
         "--workers",
         "2",
     )

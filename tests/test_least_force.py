@@ -358,3 +358,24 @@ def test_the_hand_plans_with_its_stiffness():
 def test_cli_stiffness_needs_a_hand():
     r = run_cli("solve", "--object", "egg", "--mu", "0.5", "--response", "stiffness")
     assert r.returncode == 2 and "needs a hand" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_batch_rows_carry_the_pushes(tmp_path):
+    """The batch table has push, response, push_capacity and worst_usage per grasp."""
+    import pyarrow.parquet as pq
+    import trimesh
+
+    from handpose.batch import Settings, read_input, run_batch
+
+    folder = tmp_path / "in"
+    folder.mkdir()
+    trimesh.creation.icosphere(subdivisions=2, radius=0.035).export(folder / "ball.stl")
+    out = tmp_path / "t.parquet"
+    run_batch(read_input(folder, mass=0.2), Settings(candidates=60, top=1), out, workers=0)
+    rows = [r for r in pq.read_table(out).to_pylist() if r["status"] == "ok"]
+    assert rows
+    for r in rows:
+        assert r["push"] == 0.3 and r["response"] == "min_norm" and r["min_normal"] == 0.0
+        assert r["push_capacity"] == pytest.approx(0.3, rel=1e-5)
+        assert len(r["worst_usage"]) == 3
+        assert all(w >= u - 1e-12 for w, u in zip(r["worst_usage"], r["friction_usage"]))

@@ -290,7 +290,7 @@ def summary(sol: Solution) -> str:
             angle = math.degrees(fr.angle_to_frictionless)
             lines.append(
                 f"friction  mu {mu_text(fr.mu)}, margin {fr.margin:g}, squeeze {fr.min_normal:g} N, "
-                f"pushes {fr.push:g} M g (holds up to {_capacity(fr.push_capacity)})"
+                f"pushes {fr.push:g} M g, {fr.response} response (holds up to {_capacity(fr.push_capacity)})"
                 + (", within the joint torque limits" if fr.torque_limited else "")
                 + ": V / paper's (Mg)^2/n = "
                 f"{post.cost / fr.frictionless_cost:.4f}; {angle:.2f} deg from the paper's posture; "
