@@ -10,6 +10,13 @@ tangential part f_it; a plan keeps
 so that the grasp still holds when the real friction is S times lower than mu, and no
 finger is planned at 0 N. S = 1 and FN = 0 give the plain Coulomb model.
 
+Disturbances (``push`` P): the cones (and a hand's torque limits) must also hold under
+each of six pushes ``+-P M g`` at the COM along the world axes at the posture, the forces
+answering a push by the minimum-norm change ``-L^+ w`` or, given the contacts' stiffness,
+by the stiffness-weighted one. Each pushed state adds cone rows in the same unknowns: the
+program stays a cone program; only the rows' offsets depend (nonlinearly, through the
+world axes) on the posture. The squeeze FN is kept at rest.
+
 Force problem at a fixed posture (gravity direction -u): minimize ``sum |f_i|^2`` subject
 to force and torque balance against gravity and the constraints above. Balance leaves the
 forces ``f = Mg (Phi u + N a)``: the paper's minimum-norm part ``Phi u = L^+ w(u) / Mg``
