@@ -516,7 +516,9 @@ class FrictionModel:
         u = u / math.sqrt(float(u @ u))
         if self._restricted and np.linalg.norm(u - self.Qu @ (self.Qu.T @ u)) > tol.cone_solve:
             return ForceSolution(False, readonly(u), None, None, None)
-        h = self.rows.h(u[None])[0]
+        h = self.rows.Su @ u + self.rows.s0
+        if self.push > 0:
+            h[self.rows.rest :] += self.rows.push_offsets(u)
         inside = _inside(h, self._cone_slices)
         if self.free_dims == 0 or inside:
             ok, y = inside, np.zeros(self.free_dims)
