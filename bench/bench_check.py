@@ -77,7 +77,7 @@ def comparison() -> None:
             ("paper's optimum (fingers pull)", {}),
             ("paper's posture, friction + margins", {"mu": MU, "posture": angles}),
             ("friction optimum, no margins", {"mu": MU, "margin": 1.0, "min_normal": 0.0, "push": 0.0}),
-            ("squeeze FN = M g, S 2, no pushes", {"mu": MU, "margin": 2.0, "min_normal": weight, "push": 0.0}),
+            ("squeeze FN = M g, S 2, no pushes", {"mu": MU, "margin": 2.0, "min_normal": weight, "push": 0}),
             ("friction optimum + margins (default)", {"mu": MU}),
         ]
         for label, scene in rows:

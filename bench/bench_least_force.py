@@ -92,7 +92,8 @@ def shipped(margins: list[float]) -> dict:
 def print_shipped(rows: dict, margins: list[float]) -> None:
     print(f"== shipped grasps, mu {MU}: V [N^2], V / today's (S 2, FN = M g, no push), cases held")
     print("   9: the check's cases; 12: the harder ones; hand: Allegro, points: three point fingers")
-    print(f"{'setting':<8} {'object':<9} {'V':>8} {'ratio':>6} {'hand 9':>7} {'pts 9':>6} {'hand 12':>8} {'pts 12':>7}")
+    head = f"{'setting':<8} {'object':<9} {'V':>8} {'ratio':>6} {'hand 9':>7} {'pts 9':>6}"
+    print(head + f" {'hand 12':>8} {'pts 12':>7}")
     for label in ["today"] + [f"S {m:g}" for m in margins]:
         tot = [0, 0, 0, 0]
         for obj in SHIPPED:
@@ -103,7 +104,8 @@ def print_shipped(rows: dict, margins: list[float]) -> None:
             for i, v in enumerate((h9, p9, h12, p12)):
                 tot[i] += v or 0
             V = f"{Vp:8.3f}" if Vp is not None else "    none"
-            line = f"{label:<8} {obj:<9} {V} {ratio} {_text(h9, 9):>7} {_text(p9, 9):>6} {_text(h12, 12):>8} {_text(p12, 12):>7}"
+            line = f"{label:<8} {obj:<9} {V} {ratio} {_text(h9, 9):>7} {_text(p9, 9):>6}"
+            line += f" {_text(h12, 12):>8} {_text(p12, 12):>7}"
             if h9 is None and reason:
                 line += f"  (hand: {reason[:70]})"
             print(line)
@@ -143,7 +145,7 @@ def responses() -> None:
     from handpose.pipeline import _hand_stiffness
     from handpose.torques import torque_map
 
-    print("\n== response to a push: |predicted - measured change of the pad forces| / |measured|, in the hand")
+    print("\n== response to a push: |predicted - measured change of the pad forces| / |measured|, hand")
     print(f"{'object':<9} {'min_norm (median, range)':<28} {'stiffness (median, range)':<28}")
     every: dict[str, list[float]] = {"min_norm": [], "stiffness": []}
     for obj in SHIPPED:
@@ -172,13 +174,17 @@ def responses() -> None:
         for label in maps:
             e = errors[label]
             every[label] += e
-            cells.append(f"{100 * np.median(e):5.1f} % ({100 * min(e):4.1f}-{100 * max(e):4.1f} %)")
+            cells.append(_spread(e))
         print(f"{obj:<9} {cells[0]:<28} {cells[1]:<28}")
-    cells = [
-        f"{100 * np.median(e):5.1f} % ({100 * min(e):4.1f}-{100 * max(e):4.1f} %)" for e in every.values() if e
-    ]
+    cells = [_spread(e) for e in every.values() if e]
     if len(cells) == 2:
         print(f"{'all':<9} {cells[0]:<28} {cells[1]:<28}")
+
+
+def _spread(e: list[float]) -> str:
+    import numpy as np
+
+    return f"{100 * np.median(e):5.1f} % ({100 * min(e):4.1f}-{100 * max(e):4.1f} %)"
 
 
 def main() -> None:

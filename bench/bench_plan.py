@@ -26,7 +26,7 @@ import numpy as np
 
 from handpose.friction import FrictionModel, fibonacci_sphere, least_costs, optimize_posture
 from handpose.grasp import build_grasp
-from handpose.pipeline import planning_margins, solve_object
+from handpose.pipeline import planning_margins, planning_push, solve_object
 from handpose.planner import COARSE_DIRECTIONS, EXACT_WITHIN, _grasp, _Surface, default_candidates, plan
 from handpose.scene import Scene
 
@@ -44,8 +44,9 @@ def best_of(obj, scene, sets, exhaustive):
     """The least realized cost over contact sets: all of them (exhaustive) or the screened best."""
     g = float(scene.gravity)
     margin, fn = planning_margins(scene, obj.mass * g)
+    push = planning_push(scene)
     grasps = [x for x in (_grasp(obj, p, build_grasp) for p in sets) if x is not None]
-    models = [FrictionModel(gr, MU, g, margin=margin, min_normal=fn) for gr in grasps]
+    models = [FrictionModel(gr, MU, g, margin=margin, min_normal=fn, push=push) for gr in grasps]
     screened, _ = least_costs(models, fibonacci_sphere(COARSE_DIRECTIONS))
     order = np.argsort(screened, kind="stable")
     exact = []

@@ -20,7 +20,7 @@ from .conftest import ROOT, run_cli
 
 pytest.importorskip("dask.distributed")
 
-SETTINGS = Settings(candidates=40, top=2, push=0.0)  # the batch machinery: no pushes, more feasible candidates
+SETTINGS = Settings(candidates=40, top=2, push=0.0)  # the machinery: no pushes, more feasible candidates
 
 
 def _objects(folder: Path, count: int = 6) -> Path:

@@ -174,7 +174,8 @@ def _bisect_capacity(model, u, forces):
 
     def holds(p):  # every contact pushes and stays within mu / S (the squeeze is a rest constraint)
         return all(
-            (model.normal_forces(f) >= 0).all() and (model.friction_usage(f) <= 1 / model.margin + 1e-12).all()
+            (model.normal_forces(f) >= 0).all()
+            and (model.friction_usage(f) <= 1 / model.margin + 1e-12).all()
             for f in model.disturbed_forces(u, forces, p)
         )
 
@@ -243,7 +244,8 @@ def test_planner_prefers_capacity_within_a_cost_tie():
             posture=SimpleNamespace(cost=cost, friction=fr), contacts=SimpleNamespace(positions=[[x, 0, 0]])
         )
 
-    a, b, c = sol(10.0, 0.3, 0), sol(10.0 * (1 + COST_TIE / 2), 0.5, 1), sol(10.0 * (1 + 3 * COST_TIE), 0.9, 2)
+    a, b = sol(10.0, 0.3, 0), sol(10.0 * (1 + COST_TIE / 2), 0.5, 1)
+    c = sol(10.0 * (1 + 3 * COST_TIE), 0.9, 2)
     assert [s.contacts.positions[0][0] for s in rank([c, a, b])] == [1, 0, 2]
     assert math.isfinite(COST_TIE)
 

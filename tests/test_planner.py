@@ -53,7 +53,7 @@ def test_each_grasp_is_the_solve_of_its_own_contacts(which, request):
 
 @pytest.mark.parametrize("which", ["egg_plan", "box_plan"])
 def test_ranking_is_sorted_and_stages_shrink(which, request):
-    """Grasps come best first (costs within COST_TIE by capacity); each stage keeps at most what the one before kept."""
+    """Grasps come best first (within COST_TIE by capacity); no stage keeps more than the one before."""
     from handpose.planner import COST_TIE, rank
 
     result = request.getfixturevalue(which)

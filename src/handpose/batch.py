@@ -321,7 +321,8 @@ def schema() -> Any:
 
 COLUMNS = (
     "key object scale mass density seed status error rank cost phi theta rotation gravity_direction "
-    "contacts normals forces normal_forces friction_usage margin min_normal push response push_capacity worst_usage hand joints base_pose "
+    "contacts normals forces normal_forces friction_usage margin min_normal push response push_capacity "
+    "worst_usage hand joints base_pose "
     "torque_ok check_ok seconds"
 ).split()
 

@@ -206,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     batch_mass.add_argument("--density", type=float, metavar="KG_M3", help="every object's density [kg/m^3]")
     batch.add_argument("--hand", metavar="NAME|none", help="hand to realize the grasps (default none)")
     batch.add_argument("--mu", metavar="MU", help="friction coefficient (default 0.5)")
-    batch.add_argument("--margin", type=float, metavar="S", help="friction safety factor (default 2)")
+    batch.add_argument("--margin", type=float, metavar="S", help="friction safety factor (default 1.75)")
     batch.add_argument("--min-normal", type=float, metavar="FN", help="squeeze [N] (default 0)")
     batch.add_argument("--push", type=float, metavar="P", help="pushes to hold [Mg] (default 0.3)")
     batch.add_argument("--gravity", type=float, metavar="G", help="gravity [m/s^2] (default 9.81)")

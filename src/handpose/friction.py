@@ -409,7 +409,8 @@ class FrictionModel:
         if self.torques is not None:
             Tu, Ty, t0 = self._torque_rows()
             Td = self._torque_push_rows()
-            Du, Dy, D0, Dd = np.vstack([Du, Tu]), np.vstack([Dy, Ty]), np.concatenate([D0, t0]), np.vstack([Dd, Td])
+            Du, Dy, Dd = np.vstack([Du, Tu]), np.vstack([Dy, Ty]), np.vstack([Dd, Td])
+            D0 = np.concatenate([D0, t0])
             ddims += [1] * len(t0)
         k = 6
         slot = np.concatenate([np.zeros(len(Su), dtype=np.int64), np.repeat(np.arange(k), len(Du))])
@@ -756,7 +757,8 @@ def _ray_exit(x0: np.ndarray, x1: np.ndarray, dims: list[int]) -> float:
     end, o = math.inf, 0
     for q in dims:
         t0, t1 = float(x0[o]), float(x1[o])
-        size = tol.cone_solve * max(1.0, float(np.abs(x0[o : o + q]).max()), float(np.abs(x1[o : o + q]).max()))
+        block = np.concatenate([x0[o : o + q], x1[o : o + q]])
+        size = tol.cone_solve * max(1.0, float(np.abs(block).max()))
         if q == 1:
             if t1 < 0:
                 end = min(end, max(0.0, -t0 / t1))

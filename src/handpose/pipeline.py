@@ -211,8 +211,9 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
         hand = dataclasses.replace(
             hand,
             torque_ok=False,
-            reason=f"joint {j} would have to apply {value:.3g} N m under a push of {posture.friction.push:g} M g, "
-            f"over its {limit:.3g} N m limit: the grasp needs more force than the hand can deliver",
+            reason=f"joint {j} would have to apply {value:.3g} N m under a push of "
+            f"{posture.friction.push:g} M g, over its {limit:.3g} N m limit: the grasp needs more force than "
+            "the hand can deliver",
         )
     return posture, hand
 
@@ -225,7 +226,8 @@ def _pushed_torques(posture: PostureResult, tm: Any, g: float) -> tuple[str, flo
     if fr is None or fr.push == 0 or not posture.feasible:
         return None
     u = posture.push_direction
-    tau = np.array([tm.torques(u, g, f) for f in _disturbed_model(posture, tm, g).disturbed_forces(u, posture.forces)])
+    states = _disturbed_model(posture, tm, g).disturbed_forces(u, posture.forces)
+    tau = np.array([tm.torques(u, g, f) for f in states])
     ratio = np.abs(tau).max(axis=0) / tm.limits
     k = int(np.argmax(ratio))
     if ratio[k] <= 1 + tol.cone_solve:
@@ -279,7 +281,8 @@ def _over_limits(posture: PostureResult, tm: Any, g: float) -> bool:
 def _with_hand_capacity(posture: PostureResult, tm: Any, g: float) -> PostureResult:
     """The posture with its push capacity counting the hand's torque limits too."""
     capacity = _disturbed_model(posture, tm, g).push_capacity(posture.push_direction, posture.forces)
-    return dataclasses.replace(posture, friction=dataclasses.replace(posture.friction, push_capacity=capacity))
+    friction = dataclasses.replace(posture.friction, push_capacity=capacity)
+    return dataclasses.replace(posture, friction=friction)
 
 
 def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
@@ -310,7 +313,8 @@ def _check_margins(scene: Scene) -> None:
         raise InputError(f"unknown response '{scene.response}'; known: {', '.join(RESPONSES)}")
     if scene.response == "stiffness" and scene.hand in (None, "none"):
         raise InputError("the stiffness response needs a hand (--hand): without one the response is min_norm")
-    if scene.mu is None and (scene.margin is not None or scene.min_normal is not None or scene.push is not None):
+    planned = (scene.margin, scene.min_normal, scene.push)
+    if scene.mu is None and any(v is not None for v in planned):
         warnings.warn(
             "margin, min_normal and push plan friction grasps (--mu); the paper's push-or-pull model has no "
             "friction, so they are not used",

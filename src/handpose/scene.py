@@ -48,7 +48,7 @@ class Scene:
         mu: friction coefficient (a float or one per contact), or None for the paper's
             frictionless model.
         margin: friction safety factor S >= 1 of the friction model (``|f_t| <= mu f_n / S``),
-            or None for the default (2).
+            or None for the default (1.75).
         min_normal: smallest normal force of every contact in the friction model [N], or
             None for the default (0: no fixed squeeze).
         push: P [Mg]: friction grasps also hold pushes of P M g at the COM along the six
