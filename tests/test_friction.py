@@ -11,8 +11,14 @@ import numpy as np
 import pytest
 
 from handpose.contacts import project_contacts
-from handpose.exceptions import InputError
-from handpose.friction import FrictionModel, fibonacci_sphere, friction_result, optimize_posture
+from handpose.exceptions import HandposeWarning, InputError
+from handpose.friction import (
+    ForceSolution,
+    FrictionModel,
+    fibonacci_sphere,
+    friction_result,
+    optimize_posture,
+)
 from handpose.grasp import build_grasp
 from handpose.objects import load_object
 from handpose.posture import direction_from_angles
@@ -20,6 +26,7 @@ from handpose.posture import direction_from_angles
 from .conftest import SHIPPED, contact_set, point_object, run_cli
 
 G = 9.81
+PLAIN = {"margin": 1.0, "min_normal": 0.0, "push": 0.0}  # the plain Coulomb model (the classes default to inputs.py's margins)
 
 
 class Reference:
@@ -88,7 +95,7 @@ def test_fixed_posture_matches_clarabel_on_random_grasps():
         n = int(rng.integers(3, 5))
         grasp = random_grasp(rng, n)
         mu = rng.uniform(0.2, 1.2, n)
-        model = FrictionModel(grasp, mu, G)
+        model = FrictionModel(grasp, mu, G, **PLAIN)
         ref = Reference(grasp, mu)
         U = fibonacci_sphere(12) @ np.linalg.qr(rng.normal(size=(3, 3)))[0]
         batch = model.solve_many(U)
@@ -114,15 +121,17 @@ def test_forces_balance_gravity_and_respect_the_cones(name):
     """At the optimum: balance to 1e-9 relative, f_n >= 0 and |f_t| <= mu f_n."""
     obj = load_object(name)
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    res = friction_result(grasp, 0.5, G)
+    res = friction_result(grasp, 0.5, G, **PLAIN)
     assert res.feasible and res.model == "friction"
     Mg = obj.mass * G
     assert res.residual() < 1e-9 * Mg
     fr = res.friction
     assert (fr.normal_forces >= -1e-9 * Mg).all()
     assert (fr.friction_usage <= 1 + 1e-7).all()
-    model = FrictionModel(grasp, 0.5, G)
-    assert model.violation(res.forces) < 1e-9
+    model = FrictionModel(grasp, 0.5, G, **PLAIN)
+    # Clarabel's own accuracy (RETRY_TOL, relative to the weight): 1e-9 is below what the
+    # solver promises and failed on some BLAS kernels (4e-9 on the box)
+    assert model.violation(res.forces) < 1e-8
     assert res.cost == pytest.approx(float((np.asarray(res.forces) ** 2).sum()), rel=1e-12)
     assert res.cost >= fr.frictionless_cost * (1 - 1e-12)
 
@@ -132,7 +141,7 @@ def test_no_direction_of_a_dense_sweep_does_better(name, mu):
     """The global optimum is at most 1e-3 above the best of 20000 directions (in practice below)."""
     obj = load_object(name)
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    model = FrictionModel(grasp, mu, G)
+    model = FrictionModel(grasp, mu, G, **PLAIN)
     best = optimize_posture(model)
     assert best.feasible
     cost = model.solve_many(fibonacci_sphere(20000)).cost
@@ -147,7 +156,7 @@ def test_random_grasps_global_optimum():
     rng = np.random.default_rng(7)
     for _ in range(8):
         grasp = random_grasp(rng)
-        model = FrictionModel(grasp, rng.uniform(0.3, 1.0), G)
+        model = FrictionModel(grasp, rng.uniform(0.3, 1.0), G, **PLAIN)
         best = optimize_posture(model)
         batch = model.solve_many(fibonacci_sphere(10000))
         feasible, cost = batch.feasible, batch.cost
@@ -165,7 +174,7 @@ def test_resting_on_the_fingers_gives_the_papers_optimum():
         for a in (0, 2.1, 4.2)
     ]
     grasp = build_grasp(obj, project_contacts(obj, pts))
-    res = friction_result(grasp, 0.6, G)
+    res = friction_result(grasp, 0.6, G, **PLAIN)
     Mg = obj.mass * G
     assert res.cost == pytest.approx(Mg**2 / 3, rel=1e-6)
     # the object rests on the fingers (pushed up, the centroid below the COM) with the
@@ -183,7 +192,7 @@ def test_cost_never_increases_with_friction(name):
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
     costs = []
     for mu in (0.1, 0.2, 0.3, 0.5, 0.8, 1.2, 2.0):
-        best = optimize_posture(FrictionModel(grasp, mu, G))
+        best = optimize_posture(FrictionModel(grasp, mu, G, **PLAIN))
         costs.append(best.cost if best.feasible else math.inf)
     for a, b in zip(costs, costs[1:]):
         assert b <= a * (1 + 1e-6), costs
@@ -217,7 +226,7 @@ def test_frictionless_side_contacts_cannot_hold_at_any_posture(tmp_path):
     grasp = build_grasp(obj, project_contacts(obj, pts))
     sv = np.linalg.svd(normal_force_balance_matrix(grasp), compute_uv=False)
     assert sv.min() > 1e-3 * sv.max()
-    res = friction_result(grasp, 0.0, G)
+    res = friction_result(grasp, 0.0, G, **PLAIN)
     assert not res.feasible and "mu = 0" in res.friction.reason
     out = tmp_path / "r.json"
     r = run_cli(
@@ -240,7 +249,7 @@ def test_squeezing_makes_every_posture_feasible():
     """Two opposing contacts with friction can squeeze: every direction holds."""
     obj = load_object("sphere")
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    model = FrictionModel(grasp, 0.8, G)
+    model = FrictionModel(grasp, 0.8, G, **PLAIN)
     assert model.squeeze_margin() > 0
     best = optimize_posture(model)
     assert best.feasible_fraction == 1.0
@@ -252,7 +261,7 @@ def test_a_small_feasible_cap_is_found():
     """Little friction: only a small cap of directions holds; the search still finds its best."""
     obj = load_object("cylinder")
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    model = FrictionModel(grasp, 0.05, G)
+    model = FrictionModel(grasp, 0.05, G, **PLAIN)
     best = optimize_posture(model)
     assert best.feasible and best.feasible_fraction < 0.01
     batch = model.solve_many(fibonacci_sphere(50000))
@@ -265,7 +274,7 @@ def test_given_posture_is_evaluated():
     """--posture with --mu evaluates the friction optimum there."""
     obj = load_object("box")
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    res = friction_result(grasp, 0.5, G, posture=(math.radians(100), math.radians(10)))
+    res = friction_result(grasp, 0.5, G, posture=(math.radians(100), math.radians(10)), **PLAIN)
     u = direction_from_angles(math.radians(100), math.radians(10))
     ok, value = Reference(grasp, np.full(3, 0.5)).solve(u)
     assert res.mode == "given" and res.feasible == ok
@@ -277,7 +286,7 @@ def test_bad_mu_is_refused():
     grasp = random_grasp(np.random.default_rng(0))
     for bad in (-0.1, math.nan, [0.5, 0.5]):
         with pytest.raises(InputError):
-            FrictionModel(grasp, bad, G)
+            FrictionModel(grasp, bad, G, **PLAIN)
 
 
 def test_cli_friction_json_fields():
@@ -316,7 +325,7 @@ def test_frictionless_contacts_carry_no_tangential_force():
         grasp = random_grasp(rng, n)
         mu = rng.uniform(0.3, 1.0, n)
         mu[rng.choice(n, size=int(rng.integers(1, n)), replace=False)] = 0.0
-        model = FrictionModel(grasp, mu, G)
+        model = FrictionModel(grasp, mu, G, **PLAIN)
         ref = Reference(grasp, mu)
         for sol, value in _agreeing(model, ref, fibonacci_sphere(40)):
             f = np.asarray(sol.forces)
@@ -336,7 +345,7 @@ def _resting_box(mu):
     obj = load_object("box")  # 0.06 x 0.08 x 0.10, centred
     pts = [[-0.02, -0.02, -0.05], [0.02, -0.015, -0.05], [0.0, 0.025, -0.05]]
     grasp = build_grasp(obj, project_contacts(obj, pts))
-    return grasp, FrictionModel(grasp, mu, G)
+    return grasp, FrictionModel(grasp, mu, G, **PLAIN)
 
 
 @pytest.mark.parametrize("mu", [1e-1, 1e-2, 3e-3, 1e-3, 1e-4, 1e-6, 1e-9, 1e-12])
@@ -363,7 +372,7 @@ def test_little_friction_with_many_contacts_never_fails(n):
     for _ in range(6):
         grasp = random_grasp(rng, n)
         for mu in (1e-2, 2e-3, 1e-3, 1e-6, 1e-9):
-            model = FrictionModel(grasp, mu, G)
+            model = FrictionModel(grasp, mu, G, **PLAIN)
             best = optimize_posture(model)
             if best.feasible:
                 Mg = grasp.weight(G)
@@ -398,7 +407,7 @@ def test_margins_hold_exactly_and_match_the_reference(margin, min_normal):
     for _ in range(8):
         grasp = random_grasp(rng, 3)
         mu = rng.uniform(0.4, 1.2, 3)
-        model = FrictionModel(grasp, mu, G, margin=margin, min_normal=min_normal)
+        model = FrictionModel(grasp, mu, G, margin=margin, min_normal=min_normal, push=0.0)
         ref = MarginReference(grasp, mu, margin, min_normal)
         for sol, value in _agreeing(model, ref, fibonacci_sphere(16)):
             f = np.asarray(sol.forces)
@@ -411,14 +420,24 @@ def test_margins_hold_exactly_and_match_the_reference(margin, min_normal):
     assert checked > 40
 
 
-def test_no_margin_and_no_squeeze_are_the_plain_model():
-    """S = 1 and FN = 0 give exactly the plain Coulomb answer (the defaults)."""
+def test_the_model_classes_default_to_the_pipelines_margins():
+    """Without margins, friction_result and FrictionModel plan as solve does (inputs.py's defaults)."""
+    from handpose.inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS, DEFAULT_PUSH
+    from handpose.pipeline import solve
+    from handpose.scene import Scene
+
     obj = load_object("egg")
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    plain = friction_result(grasp, 0.5, G)
-    explicit = friction_result(grasp, 0.5, G, margin=1.0, min_normal=0.0)
-    assert plain.cost == explicit.cost
-    np.testing.assert_array_equal(plain.forces, explicit.forces)
+    model = FrictionModel(grasp, 0.5, G)
+    assert model.margin == DEFAULT_MARGIN and model.min_normal == DEFAULT_MIN_NORMAL_WEIGHTS * obj.mass * G
+    assert model.push == DEFAULT_PUSH
+    by_default = friction_result(grasp, 0.5, G)
+    piped = solve(Scene(object="egg", mu=0.5, gravity=G)).posture
+    assert by_default.cost == piped.cost
+    np.testing.assert_array_equal(by_default.forces, piped.forces)
+    plain = friction_result(grasp, 0.5, G, **PLAIN)  # S = 1, FN = 0, no pushes: asked for, given
+    assert plain.friction.margin == 1.0 and plain.friction.min_normal == 0.0 and plain.friction.push == 0.0
+    assert plain.cost < by_default.cost
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -426,11 +445,11 @@ def test_the_global_optimum_with_margins_keeps_them(name):
     """The optimum with S = 1.5, FN = 0.3 N: every contact keeps both; a sweep does not beat it."""
     obj = load_object(name)
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    res = friction_result(grasp, 0.5, G, margin=1.5, min_normal=0.3)
+    res = friction_result(grasp, 0.5, G, margin=1.5, min_normal=0.3, push=0.0)
     assert res.feasible and res.friction.margin == 1.5 and res.friction.min_normal == 0.3
     assert (res.friction.normal_forces >= 0.3 - 1e-9).all()
     assert (res.friction.friction_usage <= 1 / 1.5 + 1e-7).all()
-    model = FrictionModel(grasp, 0.5, G, margin=1.5, min_normal=0.3)
+    model = FrictionModel(grasp, 0.5, G, margin=1.5, min_normal=0.3, push=0.0)
     assert res.cost <= model.solve_many(fibonacci_sphere(5000)).cost.min() * (1 + 1e-3)
 
 
@@ -444,7 +463,7 @@ def test_batch_verdicts_match_clarabel_with_little_friction_and_margins():
         grasp = random_grasp(rng, n)
         mu = float(10 ** rng.uniform(-3, -1))
         model = FrictionModel(
-            grasp, mu, G, margin=float(rng.uniform(1, 2)), min_normal=float(rng.uniform(0, 1))
+            grasp, mu, G, margin=float(rng.uniform(1, 2)), min_normal=float(rng.uniform(0, 1)), push=0.0
         )
         U = fibonacci_sphere(100)
         batch = model.solve_many(U)
@@ -453,3 +472,92 @@ def test_batch_verdicts_match_clarabel_with_little_friction_and_margins():
             inside = bool(_socp.in_cones(h[None], model.rows.dims)[0])
             status, _, _, _ = program.solve(h)
             assert batch.feasible[k] == (inside or status == _socp.OPTIMAL)
+
+
+# The second grasp of test_little_friction_with_many_contacts_never_fails[4] (numpy's
+# default_rng(4)), at full precision (the unit directions d as random_grasp makes them; the
+# contacts are 0.04 d): four contacts on a 4 cm ball with radial normals, so
+# no posture is strictly feasible at mu = 0.01 and both margin programs have the optimum 0.
+# With OpenBLAS's AVX2 (Haswell) kernels Clarabel answered the squeeze margin 1.9e-8 (it is
+# 1.9e-10 with AVX-512) and the search raised NumericalError.
+SEED4_NORMALS = [
+    [-0.857345822661557, 0.49311064594691606, -0.14764833632179236],
+    [-0.6839569055233153, -0.5097058309758259, -0.5219223287580382],
+    [0.24776175361627922, -0.07172308700784955, 0.9661624667906794],
+    [-0.8988514116130769, -0.0015136222939733084, -0.43825089707692605],
+]
+SEED4_MASS = 0.6770538315685254
+SEED4_COM = [-0.003001252003554904, -0.005524577064435681, 0.0004417400442289533]
+
+
+def _seed4_model(mu=0.01):
+    normals = np.array(SEED4_NORMALS)
+    obj = point_object(mass=SEED4_MASS, com=SEED4_COM)
+    return FrictionModel(build_grasp(obj, contact_set(0.04 * normals, normals=normals)), mu, G, **PLAIN)
+
+
+def _shifted_solver(monkeypatch, shift):
+    """Make every margin program's answer (w, y, tau) off by ``shift``, as another machine's may be."""
+    import handpose._socp as socp
+
+    original = socp.solve_one
+
+    def solve_one(*args, **kwargs):
+        status, x, z, iterations = original(*args, **kwargs)
+        return status, x + shift, z, iterations
+
+    monkeypatch.setattr(socp, "solve_one", solve_one)
+
+
+@pytest.mark.parametrize("shift", [0.0, 1e-8, -1e-8, 1e-7])
+def test_a_grasp_without_a_strict_posture_has_one_verdict_on_any_machine(monkeypatch, shift):
+    """The margin is the slack of the solver's point, not its reported optimum.
+
+    So solver answers that differ within its tolerance (as on another machine) agree.
+    """
+    _shifted_solver(monkeypatch, shift)
+    for mu in (0.01, 2e-3):
+        model = _seed4_model(mu)
+        assert not model.squeeze_margin() > 1e-12 and not model.posture_margin()[0] > 1e-12  # NaN: no answer
+        best = optimize_posture(model)
+        assert not best.feasible and "best friction-cone margin 0 x Mg" in best.reason
+
+
+def test_a_certified_grasp_holds_even_when_every_exact_solve_fails(monkeypatch):
+    """Margin > 0 but no solver finds a direction: the certificate's own forces, with a warning."""
+    obj = load_object("cylinder")
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    for mu, squeeze in ((0.05, False), (0.8, True)):  # a small cap (posture margin), squeezing holds
+        model = FrictionModel(grasp, mu, G, margin=1.0, min_normal=0.1, push=0.0)
+        assert (model.squeeze_margin() > 1e-6) == squeeze
+
+        def nothing(U, accuracy, model=model):
+            B = len(np.atleast_2d(U))
+            return np.zeros(B, dtype=bool), np.full(B, math.inf), np.zeros((B, model.free_dims))
+
+        def infeasible(u):
+            return ForceSolution(False, np.asarray(u), None, None, None)
+
+        monkeypatch.setattr(model, "_solve_many", nothing)
+        monkeypatch.setattr(model, "solve", infeasible)
+        monkeypatch.setattr(model, "tangent_step", lambda omega: (None, math.inf))
+        with pytest.warns(HandposeWarning, match="feasible but not the least"):
+            best = optimize_posture(model)
+        assert best.feasible
+        assert model.violation(best.forces) <= 0.0
+        assert (model.normal_forces(best.forces) >= 0.1 * (1 - 1e-12)).all()
+        residual = np.asarray(grasp.L) @ np.ravel(best.forces) - np.asarray(grasp.wrench(best.u, G))
+        assert np.abs(residual).max() <= 1e-9 * grasp.weight(G)
+
+
+def test_a_frictionless_question_gets_information_not_advice():
+    """mu = 0 is a fair question: the reason says what was measured, and advises no larger mu."""
+    from handpose.pipeline import solve
+    from handpose.scene import Scene
+
+    sol = solve(Scene(object="box", mu=0.0, min_normal=2.943))  # a squeeze of M g, asked for
+    assert not sol.realized
+    assert "with mu = 0 planned with min_normal 2.943 N" in sol.reason  # a margin does nothing at mu 0
+    assert "would have to pull (best friction-cone margin" in sol.reason
+    assert "frictionless contacts push only along their normals" in sol.reason
+    assert "more friction" not in sol.reason and "smaller margin" not in sol.reason

@@ -34,7 +34,10 @@ Minimizing V on the sphere is still not convex: several local minima, kinks wher
 contact's force vanishes (notes/friction.md). The search is global and deterministic:
 
 1. exact feasibility: a margin SOCP tells whether squeezing alone makes every direction
-   feasible, else finds the most feasible direction, or proves that none is;
+   feasible, else finds the most feasible direction, or proves that none is. The verdict
+   is one test, the least cone slack of the program's point evaluated from the rows
+   against ``tol.cone_margin``, so it does not move with the solver's last digits; when
+   it says feasible, that point's forces hold even if every later solve fails;
 2. a dense batch sweep (Fibonacci directions, plus a dense cap around the most feasible
    direction when the feasible region is small, plus the directions that would hold if
    the contacts with little friction had none, so that mu -> 0 meets the mu = 0 answer);
@@ -52,6 +55,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -59,9 +63,9 @@ import numpy as np
 
 from . import _socp
 from ._util import mu_text, readonly, require_finite
-from .exceptions import NumericalError
+from .exceptions import HandposeWarning, NumericalError
 from .grasp import Grasp, internal_force_basis
-from .inputs import DEFAULT_GRAVITY, PUSH, check_angles, check_gravity, check_mu, number
+from .inputs import DEFAULT_GRAVITY, check_angles, check_gravity, check_mu, margins
 from .posture import PostureResult, angles_of, closed_form_direction, direction_from_angles, rotation_to_world
 from .tolerances import tol
 
@@ -78,8 +82,6 @@ PRUNE = 1.25  # a local minimum of the sweep this many times the best refined va
 MM_ITERATIONS = 60
 EXTRAPOLATIONS = 6  # doublings of a refinement step tried along itself
 BACKTRACKS = 8  # with pushes: halvings of a refinement step tried until the exact cost falls
-MARGIN_RANGE = (1.0, 100.0)  # friction safety factor S
-MIN_NORMAL_WEIGHTS = 1000.0  # largest squeeze, in object weights
 
 
 @dataclass(frozen=True)
@@ -171,21 +173,6 @@ class ForceBatch:
     cost: np.ma.MaskedArray
 
 
-def check_margin(value: Any) -> float:
-    """Return a friction safety factor S in [1, 100]."""
-    return number("margin", value, MARGIN_RANGE)
-
-
-def check_min_normal(value: Any, weight: float) -> float:
-    """Return a minimum normal force [N] in [0, 1000 Mg]."""
-    return number("min_normal", value, (0.0, MIN_NORMAL_WEIGHTS * weight), "N")
-
-
-def check_push(value: Any) -> float:
-    """Return a push P [Mg] within :data:`handpose.inputs.PUSH`."""
-    return number("push", value, PUSH, "Mg")
-
-
 @dataclass(frozen=True)
 class _Rows:
     """Constraint rows ``s = Su u + Sy y + s0 + Sd d_k(u)`` in a product of cones ``dims``.
@@ -270,6 +257,15 @@ def push_vectors(U: np.ndarray, push: float) -> np.ndarray:
     return push * np.concatenate([R, -R], axis=1)
 
 
+@dataclass(frozen=True)
+class _Certificate:
+    """A point of a margin program: its evaluated margin [Mg], unit direction (or None) and y."""
+
+    margin: float
+    u: np.ndarray | None
+    y: np.ndarray
+
+
 class FrictionModel:
     """A grasp with Coulomb contacts: the reduced cone program, ready for many postures.
 
@@ -277,15 +273,18 @@ class FrictionModel:
         grasp: the grasp.
         mu: friction coefficient, one value or one per contact (below ``tol.mu_zero``: 0).
         g: gravity magnitude [m/s^2].
-        margin: friction safety factor S >= 1: every contact keeps ``|f_t| <= mu f_n / S``.
-        min_normal: every contact pushes at least this much [N].
+        margin: friction safety factor S >= 1: every contact keeps ``|f_t| <= mu f_n / S``;
+            None: ``inputs.DEFAULT_MARGIN``, as the pipeline (1 is the plain Coulomb model).
+        min_normal: every contact pushes at least this much [N]; None:
+            ``inputs.DEFAULT_MIN_NORMAL_WEIGHTS`` x M g, as the pipeline (0: no squeeze).
         torques: the joint torques of a hand holding the object, as a linear map
             (:class:`handpose.torques.TorqueMap`): every joint then stays within its limit.
             The hand is rigid with the object, so the map holds at every posture.
         push: P [Mg]: the forces must also hold, cones and torque limits, under a push of
             P M g at the COM along each of the six world axes at the posture (the axes of
             :func:`handpose.posture.rotation_to_world`, as the check applies them); each
-            push is met by the minimum-norm response ``-P M g Phi d``. 0: no pushes.
+            push is met by the minimum-norm response ``-P M g Phi d``. 0: no pushes; None:
+            ``inputs.DEFAULT_PUSH``, as the pipeline.
         stiffness: (3n, 3n) the contacts' stiffness [N/m], mesh axes (a hand's,
             :func:`handpose.torques.contact_stiffness`): a push is then met by the
             stiffness-weighted response (:func:`stiffness_response`), not the minimum-norm one.
@@ -297,10 +296,10 @@ class FrictionModel:
         mu: Any,
         g: float = DEFAULT_GRAVITY,
         *,
-        margin: float = 1.0,
-        min_normal: float = 0.0,
+        margin: float | None = None,
+        min_normal: float | None = None,
         torques: TorqueMap | None = None,
-        push: float = 0.0,
+        push: float | None = None,
         stiffness: np.ndarray | None = None,
     ):
         self.grasp = grasp
@@ -308,12 +307,10 @@ class FrictionModel:
         n = grasp.n
         self.n = n
         self.mu = check_mu(mu, n)
-        self.margin = check_margin(margin)
         self.Mg = grasp.weight(self.g)
-        self.min_normal = check_min_normal(min_normal, self.Mg)
+        self.margin, self.min_normal, self.push = margins(margin, min_normal, self.Mg, push)
         self.fn = self.min_normal / self.Mg  # the squeeze in units of Mg
         self.torques = torques
-        self.push = check_push(push)
         self.response = "min_norm" if stiffness is None else "stiffness"
         self.mu_plan = self.mu / self.margin  # the cones the forces are planned in
         self.N = internal_force_basis(np.asarray(grasp.L))  # (3n, k)
@@ -672,34 +669,79 @@ class FrictionModel:
         """Largest cone margin internal forces alone reach with |a| <= 1 (units of Mg).
 
         Positive: squeezing alone puts every contact strictly inside its cone, so every
-        posture is feasible (squeeze harder; a minimum normal force only needs more).
+        posture is feasible (squeeze harder; a minimum normal force only needs more). The
+        value is the margin of the squeeze found, evaluated from the rows (see
+        :func:`_margin`). NaN when the program did not converge.
         """
-        if self.free_dims == 0:
-            return -math.inf
-        C, dims = self._cone_block()
-        found = _margin(C @ self.Fy, np.zeros((len(C), 0)), np.array(dims, dtype=np.int64))
-        return math.nan if found is None else found[0]
+        found = self._squeeze
+        return math.nan if found is None else found.margin
 
     def posture_margin(self) -> tuple[float, np.ndarray | None]:
         """Largest margin over all (u, a) with |(u, a)| <= 1, and its direction.
 
         Positive: some postures are strictly feasible, the squeeze included (the direction
-        is one of them). NaN when the program did not converge (cones so narrow that it is
-        badly conditioned): then the sweep decides.
+        is one of them). The value is the margin of the point found, evaluated from the
+        rows (see :func:`_margin`). NaN when the program did not converge (cones so narrow
+        that it is badly conditioned): then the sweep decides.
+        """
+        found = self._posture
+        if found is None:
+            return math.nan, None
+        return found.margin, found.u
+
+    @functools.cached_property
+    def _squeeze(self) -> _Certificate | None:
+        """The squeeze with the largest margin (u None), or None when the program did not converge."""
+        if self.free_dims == 0:
+            return _Certificate(-math.inf, None, np.zeros(0))
+        C, dims = self._cone_block()
+        found = _margin(C @ self.Fy, np.zeros((len(C), 0)), np.array(dims, dtype=np.int64))
+        return None if found is None else _Certificate(found[0], None, found[1])
+
+    @functools.cached_property
+    def _posture(self) -> _Certificate | None:
+        """The (u, y) with the largest margin, scaled to |u| = 1, or None (no convergence).
+
+        The rows are homogeneous, so dividing (omega, y) by |omega| keeps every cone (the
+        squeeze row then reads f_n >= FN) and multiplies the margin by 1 / |omega| >= 1.
         """
         ru = self.Qu.shape[1]
         if ru == 0:
-            return -math.inf, None
+            return _Certificate(-math.inf, None, np.zeros(self.free_dims))
         Sw, Sy, dims = self._homogeneous_rows(ru)
         found = _margin(Sy, Sw, dims)
         if found is None:
-            return math.nan, None
+            return None
         margin, wy = found
-        omega = wy[:ru]
-        if np.linalg.norm(omega) < tol.rank:
-            return margin, None
-        u = self.Qu @ omega
-        return margin, u / np.linalg.norm(u)
+        omega, y = wy[:ru], wy[ru:]
+        norm = float(np.linalg.norm(omega))
+        if norm < tol.rank:  # the margin comes from the squeeze alone (y)
+            return _Certificate(margin, None, y)
+        return _Certificate(margin, self.Qu @ (omega / norm), y / norm)
+
+    def _certified_solution(self, found: _Certificate, u: np.ndarray | None = None) -> ForceSolution | None:
+        """Forces from a margin certificate: feasible by construction, not optimal.
+
+        A posture certificate gives the forces at its own direction; a squeeze certificate
+        holds at any allowed direction u once it is scaled up (doubled until the rows hold).
+        Returns None when the rows do not hold (only rounding could do that).
+        """
+        if found.u is not None:
+            u, y = found.u, found.y
+            candidates = [y]
+        else:
+            u = np.asarray(u, dtype=float)
+            u = u / np.linalg.norm(u)
+            candidates = [found.y * 2.0**k for k in range(64)]
+        h = self.rows.h(u[None])[0]
+        for y in candidates:
+            if _inside(h + self.rows.Sy @ y, self._cone_slices):
+                f = (self.Fu @ u + self.Fy @ y) * self.Mg
+                base = self.Phi_e @ u
+                cost = float(base @ base + y @ y) * self.Mg**2
+                a = self.Ap @ u + self.Z @ y
+                return ForceSolution(True, readonly(u), cost, readonly(f.reshape(-1, 3)), readonly(a))
+        return None
 
 
 def least_costs(models: list[FrictionModel], U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -836,10 +878,15 @@ def _null_space(M: np.ndarray) -> np.ndarray:
 
 
 def _margin(Cy: np.ndarray, Cw: np.ndarray, dims: np.ndarray) -> tuple[float, np.ndarray] | None:
-    """Max tau s.t. Cw w + Cy y - tau e in K, |(w, y)| <= 1; returns (tau, (w, y)).
+    """Max tau s.t. Cw w + Cy y - tau e in K, |(w, y)| <= 1; returns (margin, (w, y)).
 
-    e is the cones' identity (1 on each cone's axis). Always feasible and bounded; None
-    when the solver does not converge (cones of mu ~1e-6 make it badly conditioned).
+    e is the cones' identity (1 on each cone's axis). Always feasible and bounded, with
+    tau >= 0 at (w, y) = 0. The margin returned is not the solver's tau but the least cone
+    slack ``t - |v|`` of its point (w, y), evaluated from the rows: a lower bound on the
+    optimum that holds whatever the solver's accuracy. Where no point is strictly feasible
+    (the optimum is 0, the common degenerate case) it is at most a rounding error, on any
+    machine, where the solver's tau is off by up to its tolerance. None when the solver
+    does not converge (cones of mu ~1e-6 make it badly conditioned).
     """
     nw, ny = Cw.shape[1], Cy.shape[1]
     nv = nw + ny
@@ -860,7 +907,18 @@ def _margin(Cy: np.ndarray, Cw: np.ndarray, dims: np.ndarray) -> tuple[float, np
     status, x, _, _ = _socp.solve_one(np.zeros((nv + 1, nv + 1)), c, G, h, cone_dims)
     if status != _socp.OPTIMAL:
         return None
-    return float(x[nv]), x[:nv]
+    point = x[:nv] / max(1.0, float(np.linalg.norm(x[:nv])))  # into the ball, exactly
+    return _least_slack(Cw @ point[:nw] + Cy @ point[nw:], dims), point
+
+
+def _least_slack(s: np.ndarray, dims: np.ndarray) -> float:
+    """The least slack of s in the cones: min over cones of t (half-lines) and t - |v|."""
+    worst, o = math.inf, 0
+    for q in np.asarray(dims).tolist():
+        slack = s[o] if q == 1 else s[o] - math.sqrt(float(s[o + 1 : o + q] @ s[o + 1 : o + q]))
+        worst = min(worst, float(slack))
+        o += q
+    return worst
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:
@@ -1052,12 +1110,14 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
     evaluations = 0
     seed_u = None
     proven = model.torques is None  # the exact test applies (torque limits bound the squeeze)
+    certificate = model._squeeze if proven else None
     if proven and not model.squeeze_margin() > tol.cone_margin:
         evaluations += 2
         margin, seed_u = model.posture_margin()  # of the rest state: pushes only need more
+        certificate = model._posture
         if math.isnan(margin):
             proven = False  # the exact test did not converge: the sweep decides
-        elif margin <= tol.cone_margin or seed_u is None:
+        elif margin <= tol.cone_margin:
             return FrictionPosture(
                 False, None, None, None, 0.0, evaluations, _infeasible_reason(model, margin)
             )
@@ -1099,6 +1159,8 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
         evaluations += solves
         refined = min(refined, value)
         candidates.extend([u, U[i]])
+    if seed_u is not None:
+        candidates.append(seed_u)  # the margin's own direction holds by construction
     best = None
     for u in candidates:  # each candidate evaluated exactly; the refinement's own value is not trusted
         sol = model.solve(u)
@@ -1118,7 +1180,18 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
             "friction is too small to hold this grasp"
         )
         return FrictionPosture(False, None, None, None, fraction, evaluations, reason)
-    if best is None:  # the margin proved feasibility, so the seed direction holds
+    if best is None:  # the margin proved feasibility: its own point holds, not optimized
+        best = model._certified_solution(certificate, U[0])
+        if best is not None:
+            warnings.warn(
+                f"the posture search found no feasible direction although the grasp can hold "
+                f"(friction-cone margin {certificate.margin:.3g} x Mg): the forces returned are the "
+                "margin program's own, feasible but not the least",
+                HandposeWarning,
+                stacklevel=2,
+            )
+            return FrictionPosture(True, best.u, best.cost, best.forces, fraction, evaluations, None)
+    if best is None:  # not even the certificate holds: a bug
         raise NumericalError(
             "numerical failure: no feasible direction found although the feasibility margin is "
             "positive; this is a bug in handpose, please report it with the input"
@@ -1133,14 +1206,19 @@ def _infeasible_reason(model: FrictionModel, margin: float) -> str:
             "no gravity direction can be held: contacts with mu = 0 transmit only normal forces, "
             "and those cannot balance both the weight and its torque here"
         )
-    planned = ""
-    if model.margin > 1 or model.fn > 0:
-        planned = f" planned with margin {model.margin:g} and min_normal {model.min_normal:g} N"
-    return (
+    frictionless = not np.any(model.mu_plan > 0)
+    asked = [f"margin {model.margin:g}"] if model.margin > 1 and not frictionless else []
+    asked += [f"min_normal {model.min_normal:g} N"] if model.fn > 0 else []
+    planned = f" planned with {' and '.join(asked)}" if asked else ""
+    what = "pull" if frictionless else "pull or slip"
+    text = (
         f"no gravity direction can be held with mu = {mu_text(model.mu)}{planned}: at every posture some "
-        f"contact would have to pull or slip (best friction-cone margin {margin:.3g} x Mg, it must "
-        "be positive); more friction, a smaller margin or other contacts are needed"
+        f"contact would have to {what} (best friction-cone margin {max(margin, 0.0):.3g} x Mg, it must "
+        f"exceed {tol.cone_margin:g})"
     )
+    if frictionless:  # a frictionless question is a fair one: the answer is information, not advice
+        return text + "; frictionless contacts push only along their normals"
+    return text + "; more friction, a smaller margin or other contacts are needed"
 
 
 def friction_result(
@@ -1149,11 +1227,11 @@ def friction_result(
     g: float = DEFAULT_GRAVITY,
     posture: tuple[float, float] | None = None,
     *,
-    margin: float = 1.0,
-    min_normal: float = 0.0,
+    margin: float | None = None,
+    min_normal: float | None = None,
     torques: TorqueMap | None = None,
     starts: np.ndarray | None = None,
-    push: float = 0.0,
+    push: float | None = None,
     stiffness: np.ndarray | None = None,
 ) -> PostureResult:
     """The friction model's posture result: optimal over the sphere, or at a given posture.
@@ -1163,11 +1241,12 @@ def friction_result(
         mu: friction coefficient (one, or one per contact).
         g: gravity [m/s^2].
         posture: the paper's (phi, theta) [rad] to evaluate at, or None to optimize.
-        margin: friction safety factor S >= 1.
-        min_normal: smallest normal force of every contact [N].
+        margin: friction safety factor S >= 1, or None for the default (as :class:`FrictionModel`).
+        min_normal: smallest normal force of every contact [N], or None for the default.
         torques: a hand's joint torques as a linear map, to keep within their limits.
         starts: (k, 3) extra push directions for the search to try.
-        push: P [Mg]: hold pushes of P M g along the six world axes too (0: none).
+        push: P [Mg]: hold pushes of P M g along the six world axes too (0: none), or
+            None for the default (as :class:`FrictionModel`).
         stiffness: (3n, 3n) the contacts' stiffness (a hand's), for the stiffness-weighted
             response to the pushes; None: the minimum-norm response.
 

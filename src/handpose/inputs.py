@@ -11,16 +11,26 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from .exceptions import InputError
 from .tolerances import tol
 
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+
+# numpy is imported inside the functions that need it: the CLI's help reads the defaults here
+
+# ---- defaults: every entry point (CLI, solve, plan, batch, the model classes) reads these ----
 DEFAULT_GRAVITY = 9.81  # [m/s^2]
 DEFAULT_DENSITY = 1000.0  # [kg/m^3] water; used when neither mass nor density is known
-# what the pipeline plans friction grasps with (the model classes default to plain Coulomb):
+DEFAULT_HAND = "none"  # point fingers
+DEFAULT_METHOD = "closed_form"  # the frictionless optimum: the theorem
+DEFAULT_TORQUE_LIMITS = True  # with a hand and friction, the posture search keeps the torques in
+# the friction coefficient where one is needed and none is given: plan ranks grasps with it,
+# and the physics check simulates a frictionless (paper's) solution with it
+DEFAULT_MU = 0.5
+# the margins friction grasps are planned with, by the pipeline and the model classes alike:
 # forces that hold pushes of 0.3 M g along the six world axes (the check's pushes) within
 # cones narrowed by a friction safety factor S, and no fixed squeeze. S is the smallest
 # value of the grid in bench/bench_least_force.py with which every shipped grasp and every
@@ -28,8 +38,18 @@ DEFAULT_DENSITY = 1000.0  # [kg/m^3] water; used when neither mass nor density i
 DEFAULT_MARGIN = 1.75
 DEFAULT_MIN_NORMAL_WEIGHTS = 0.0  # [Mg] per contact
 DEFAULT_PUSH = 0.3  # [Mg] pushes along the six world axes the forces must hold (the check's)
+RESPONSES = ("min_norm", "stiffness")  # how the contact forces answer a push
+# the response when none is given: the hand's own compliance where there is a hand (it
+# matched MuJoCo's pad forces better; README "Response models"), else the minimum-norm one
+DEFAULT_RESPONSE_HAND = "stiffness"
+DEFAULT_RESPONSE_POINTS = "min_norm"
+DEFAULT_TOP = 5  # grasps a plan returns
+DEFAULT_CANDIDATES = 400  # contact sets a plan samples without a hand ...
+HAND_CANDIDATES = 1000  # ... and with one (its IK decides what is kept: more are needed)
+DEFAULT_SEED = 0
+DEFAULT_TIMEOUT = 600.0  # [s] per object of a batch: generous (a plan takes seconds)
 
-# accepted ranges, SI units (the README's "Accepted values" table)
+# ---- accepted ranges, SI units (the README's "Accepted values" table) ----
 MASS = (1e-6, 1e6)  # [kg]: a milligram to a thousand tonnes
 DENSITY = (0.1, 1e5)  # [kg/m^3]: aerogel to heavier than osmium
 GRAVITY = (1e-3, 1e3)  # [m/s^2]
@@ -37,6 +57,14 @@ SIZE = (1e-4, 1e3)  # [m]: object size (largest extent) after scaling
 MU = (0.0, 10.0)  # friction coefficient; below tol.mu_zero a contact is frictionless
 CONTACTS = (3, 64)  # number of contacts
 PUSH = (0.0, 10.0)  # [Mg] disturbance pushes of the friction model
+MARGIN = (1.0, 100.0)  # friction safety factor S
+MIN_NORMAL_WEIGHTS = (0.0, 1000.0)  # [Mg] the squeeze FN, in object weights
+# a plan's candidate contact sets: about 30 ms each, so 1e5 is about an hour. The screen runs in
+# chunks, so memory hardly grows with the count (a peak of 78, 89, 92 MB for 400, 1600, 6400
+# candidates in chunks of 128; 10 million unchunked needed 7.4 GiB and died)
+CANDIDATES = (1, 100_000)
+TOP = (1, 1000)  # grasps a plan returns
+SEED = (0, 2**63 - 1)
 
 
 def _float(name: str, value: Any) -> float:
@@ -94,6 +122,101 @@ def check_scale(value: Any) -> float:
     return positive("scale", value)
 
 
+def check_margin(value: Any) -> float:
+    """Return a friction safety factor S within :data:`MARGIN`."""
+    return number("margin", value, MARGIN)
+
+
+def _min_normal_range(weight: float | None) -> str:
+    lo, hi = MIN_NORMAL_WEIGHTS
+    text = f"[{lo:g}, {hi:g} M g] N"
+    if weight is not None:
+        text += f" (M g = {weight:.6g} N here: [{lo * weight:.6g}, {hi * weight:.6g}] N)"
+    return text
+
+
+def check_min_normal(value: Any, weight: float | None = None) -> float:
+    """Return a squeeze FN [N] within :data:`MIN_NORMAL_WEIGHTS` object weights.
+
+    Args:
+        value: the smallest normal force of every contact [N].
+        weight: the object's weight M g [N], or None before the object is known (then only
+            the lower bound can be checked; the message names the same range).
+
+    Raises:
+        InputError: not a finite number, or outside the range.
+    """
+    v = _float("min_normal", value)
+    lo, hi = MIN_NORMAL_WEIGHTS
+    top = math.inf if weight is None else hi * weight
+    if not math.isfinite(v) or not lo * (weight or 0.0) <= v <= top:
+        raise InputError(f"min_normal must be in {_min_normal_range(weight)}, got {value!r}")
+    return v
+
+
+def check_push(value: Any) -> float:
+    """Return a push P [Mg] within :data:`PUSH`."""
+    return number("push", value, PUSH, "Mg")
+
+
+def default_response(hand: Any) -> str:
+    """How the forces answer a push when none is said: see :data:`DEFAULT_RESPONSE_HAND`."""
+    return DEFAULT_RESPONSE_POINTS if hand in (None, "none") else DEFAULT_RESPONSE_HAND
+
+
+def check_response(value: Any, hand: Any = None) -> str:
+    """Return a response model (one of :data:`RESPONSES`), or the default for ``hand`` if None.
+
+    Raises:
+        InputError: an unknown name, or ``stiffness`` without a hand (it is the hand's).
+    """
+    if value is None:
+        return default_response(hand)
+    if value not in RESPONSES:
+        raise InputError(f"unknown response {value!r}; known: {', '.join(RESPONSES)}")
+    if value == "stiffness" and hand in (None, "none"):
+        raise InputError("the stiffness response needs a hand (--hand): without one the response is min_norm")
+    return str(value)
+
+
+def margins(margin: Any, min_normal: Any, weight: float, push: Any = None) -> tuple[float, float, float]:
+    """(S, FN [N], P [Mg]) a friction grasp is planned with: the given ones, else the defaults, checked.
+
+    The default squeeze is relative to the weight, ``DEFAULT_MIN_NORMAL_WEIGHTS * M g``, so
+    that a heavy and a light object are held alike; so are the pushes, P M g.
+
+    Args:
+        margin: the friction safety factor S, or None for :data:`DEFAULT_MARGIN`.
+        min_normal: the squeeze [N], or None for :data:`DEFAULT_MIN_NORMAL_WEIGHTS` x M g.
+        weight: the object's weight M g [N].
+        push: the pushes the forces must hold [Mg], or None for :data:`DEFAULT_PUSH`.
+    """
+    S = check_margin(DEFAULT_MARGIN if margin is None else margin)
+    FN = check_min_normal(DEFAULT_MIN_NORMAL_WEIGHTS * weight if min_normal is None else min_normal, weight)
+    P = check_push(DEFAULT_PUSH if push is None else push)
+    return S, FN, P
+
+
+def whole(name: str, value: Any, bounds: tuple[int, int]) -> int:
+    """Return ``value`` as an int within ``bounds`` (both included); booleans are refused."""
+    import numpy as np
+
+    lo, hi = bounds
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+        raise InputError(f"{name} must be a whole number in [{lo}, {hi}], got {value!r}")
+    return int(value)
+
+
+def default_candidates(hand: Any) -> int:
+    """The candidate count a plan samples when none is given: more with a hand."""
+    return DEFAULT_CANDIDATES if hand in (None, "none") else HAND_CANDIDATES
+
+
+def check_plan_counts(top: Any, candidates: Any, seed: Any) -> tuple[int, int, int]:
+    """(top, candidates, seed) of a plan, each within its range (:data:`TOP`, ...)."""
+    return whole("top", top, TOP), whole("candidates", candidates, CANDIDATES), whole("seed", seed, SEED)
+
+
 @dataclass(frozen=True)
 class MassRule:
     """How an object's mass is decided: a mass, else a density, else the default density.
@@ -132,6 +255,8 @@ def parse_mu(value: Any) -> float | tuple[float, ...]:
     Raises:
         InputError: not numbers, or outside :data:`MU`.
     """
+    import numpy as np
+
     if isinstance(value, str):
         parts = [p for p in value.replace(" ", ",").split(",") if p]
         if not parts:
@@ -154,6 +279,8 @@ def check_mu(value: Any, n: int) -> np.ndarray:
     Raises:
         InputError: malformed, out of range, or a list of the wrong length.
     """
+    import numpy as np
+
     parsed = parse_mu(value)
     arr = np.atleast_1d(np.asarray(parsed, dtype=float))
     if arr.size == 1:
@@ -169,6 +296,8 @@ def parse_points(value: Any, what: str = "contacts") -> np.ndarray:
     Raises:
         InputError: malformed, boolean or non-finite values.
     """
+    import numpy as np
+
     if isinstance(value, str):
         rows = [r for r in value.replace("\n", ";").split(";") if r.strip()]
         if not rows:
@@ -198,6 +327,8 @@ def parse_points(value: Any, what: str = "contacts") -> np.ndarray:
 
 
 def _holds_bool(value: Any) -> bool:
+    import numpy as np
+
     if isinstance(value, (bool, np.bool_)):
         return True
     if isinstance(value, np.ndarray):

@@ -18,7 +18,15 @@ import numpy as np
 from .contacts import ContactSet, project_contacts
 from .exceptions import ContactError, HandposeWarning, InputError
 from .grasp import Grasp, build_grasp
-from .inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS, DEFAULT_PUSH, check_gravity, number
+from .inputs import (
+    DEFAULT_MU,
+    check_gravity,
+    check_margin,
+    check_min_normal,
+    check_push,
+    check_response,
+    margins,
+)
 from .objects import RigidObject, load_object
 from .posture import PostureResult, evaluate_posture, optimal_posture
 from .scene import Scene
@@ -290,10 +298,8 @@ def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
     if scene.mu is not None:
         from .friction import friction_result
 
-        margin, min_normal = planning_margins(scene, grasp.weight(g))
-        return friction_result(
-            grasp, scene.mu, g, given, margin=margin, min_normal=min_normal, push=planning_push(scene)
-        )
+        margin, min_normal, push = planning_margins(scene, grasp.weight(g))
+        return friction_result(grasp, scene.mu, g, given, margin=margin, min_normal=min_normal, push=push)
     if given is not None:
         return evaluate_posture(grasp, given[0], given[1], g)
     return optimal_posture(grasp, g, method=scene.method)
@@ -301,18 +307,13 @@ def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
 
 def _check_margins(scene: Scene) -> None:
     """Refuse bad margins early; warn when they cannot apply (no friction model)."""
-    from .friction import check_margin, check_push
-
     if scene.margin is not None:
         check_margin(scene.margin)
     if scene.min_normal is not None:
-        number("min_normal", scene.min_normal, (0.0, math.inf), "N")
+        check_min_normal(scene.min_normal)  # the upper bound, M g times a factor, once loaded
     if scene.push is not None:
         check_push(scene.push)
-    if scene.response is not None and scene.response not in RESPONSES:
-        raise InputError(f"unknown response '{scene.response}'; known: {', '.join(RESPONSES)}")
-    if scene.response == "stiffness" and scene.hand in (None, "none"):
-        raise InputError("the stiffness response needs a hand (--hand): without one the response is min_norm")
+    check_response(scene.response, scene.hand)
     planned = (scene.margin, scene.min_normal, scene.push)
     if scene.mu is None and any(v is not None for v in planned):
         warnings.warn(
@@ -323,30 +324,20 @@ def _check_margins(scene: Scene) -> None:
         )
 
 
-def planning_margins(scene: Scene, weight: float) -> tuple[float, float]:
-    """(S, FN [N]) a friction grasp is planned with: the scene's, else the defaults.
+def planning_margins(scene: Scene, weight: float) -> tuple[float, float, float]:
+    """(S, FN [N], P [Mg]) a friction grasp is planned with: the scene's, else the defaults.
 
-    The default squeeze is relative to the weight, ``DEFAULT_MIN_NORMAL_WEIGHTS * M g``, so
-    that a heavy and a light object are held alike (the check's pushes are 0.3 M g).
+    The rule is :func:`handpose.inputs.margins`, which the model classes apply too.
     """
-    margin = DEFAULT_MARGIN if scene.margin is None else scene.margin
-    min_normal = DEFAULT_MIN_NORMAL_WEIGHTS * weight if scene.min_normal is None else scene.min_normal
-    return margin, min_normal
-
-
-RESPONSES = ("min_norm", "stiffness")
+    return margins(scene.margin, scene.min_normal, weight, scene.push)
 
 
 def planning_response(scene: Scene) -> str:
-    """How the forces answer a push: the scene's, else ``stiffness`` with a hand, ``min_norm`` without."""
-    if scene.response is not None:
-        return scene.response
-    return "min_norm" if scene.hand in (None, "none") else "stiffness"
+    """How the forces answer a push: the scene's, else ``stiffness`` with a hand, ``min_norm`` without.
 
-
-def planning_push(scene: Scene) -> float:
-    """P [Mg]: the pushes along the world axes a friction grasp is planned to hold."""
-    return DEFAULT_PUSH if scene.push is None else scene.push
+    The rule is :func:`handpose.inputs.check_response`.
+    """
+    return check_response(scene.response, scene.hand)
 
 
 def _hand_spec(name: str | None) -> str | None:
@@ -359,7 +350,6 @@ def _hand_spec(name: str | None) -> str | None:
     return name
 
 
-CHECK_MU = 0.5  # friction simulated for a frictionless (paper's) solution, which has none
 POINT_FINGER_RADIUS = 0.012  # [m] point fingers without a hand: the Allegro's tip size
 
 
@@ -393,7 +383,8 @@ def simulation_input(sol: Solution) -> Any:
             torque_limit=dict(spec.torque_limits),
             torques=None if hand.torques is None else dict(hand.torques),
         )
-    mu = np.asarray(post.friction.mu) if post.friction is not None else np.full(n, CHECK_MU)
+    # a frictionless (paper's) solution has no mu: it is simulated with the default one
+    mu = np.asarray(post.friction.mu) if post.friction is not None else np.full(n, DEFAULT_MU)
     return SimGrasp(
         hull_vertices=np.asarray(sol.object.hull.vertices),
         hull_faces=np.asarray(sol.object.hull.faces),

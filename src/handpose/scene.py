@@ -27,7 +27,15 @@ import numpy as np
 
 from ._io import read_toml
 from .exceptions import InputError
-from .inputs import DEFAULT_GRAVITY, parse_mu, parse_points, parse_posture
+from .inputs import (
+    DEFAULT_GRAVITY,
+    DEFAULT_HAND,
+    DEFAULT_METHOD,
+    DEFAULT_TORQUE_LIMITS,
+    parse_mu,
+    parse_points,
+    parse_posture,
+)
 from .objects import MESH_SUFFIXES
 
 
@@ -48,13 +56,14 @@ class Scene:
         mu: friction coefficient (a float or one per contact), or None for the paper's
             frictionless model.
         margin: friction safety factor S >= 1 of the friction model (``|f_t| <= mu f_n / S``),
-            or None for the default (1.75).
+            or None for the default (``inputs.DEFAULT_MARGIN``).
         min_normal: smallest normal force of every contact in the friction model [N], or
-            None for the default (0: no fixed squeeze).
+            None for the default (``inputs.DEFAULT_MIN_NORMAL_WEIGHTS`` object weights).
         push: P [Mg]: friction grasps also hold pushes of P M g at the COM along the six
-            world axes, or None for the default (0.3, the check's); 0 turns them off.
+            world axes, or None for the default (``inputs.DEFAULT_PUSH``); 0 turns them off.
         response: how the forces answer a push: ``"stiffness"`` (weighted by the hand's
-            stiffness; the default with a hand) or ``"min_norm"`` (the default without).
+            stiffness) or ``"min_norm"``, or None for the default
+            (:func:`handpose.inputs.default_response`: stiffness with a hand).
         torque_limits: with a hand and friction, keep the joint torques within the hand's
             limits in the posture search (on by default).
         method: ``"closed_form"`` or ``"numeric"`` (frictionless model).
@@ -68,14 +77,14 @@ class Scene:
     contacts: np.ndarray | None = None
     posture: tuple[float, float] | None = None
     gravity: float = DEFAULT_GRAVITY
-    hand: str = "none"
+    hand: str = DEFAULT_HAND
     mu: float | tuple[float, ...] | None = None
     margin: float | None = None
     min_normal: float | None = None
     push: float | None = None
     response: str | None = None
-    torque_limits: bool = True
-    method: str = "closed_form"
+    torque_limits: bool = DEFAULT_TORQUE_LIMITS
+    method: str = DEFAULT_METHOD
     title: str | None = None
 
     def override(self, **changes: Any) -> Scene:

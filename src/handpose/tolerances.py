@@ -28,6 +28,9 @@ class Tolerances:
             contact-frame azimuth is then undefined and set to 0).
         on_edge: barycentric weight below which a projected point counts as lying on a
             facet's edge or vertex.
+        on_surface: distance from the hull, as a fraction of the object size, below which a
+            requested point lies on it and is kept as given (re-projecting a projected
+            contact returns it unchanged, so a grasp re-solved from its JSON is the same).
         off_surface: distance from the hull, as a fraction of the object size, above which
             a requested point counts as outside it (its normal is then the direction from
             the surface to the point).
@@ -47,8 +50,12 @@ class Tolerances:
             counts as null (rank decisions, pseudo-inverses).
         cone_solve: relative accuracy of the exact cone programs (forces at a posture).
         cone_sweep: relative accuracy of the posture sweep, which only ranks directions.
-        cone_margin: friction-cone margin (in units of Mg) above which a grasp counts as
-            strictly feasible.
+        cone_margin: friction-cone margin (in units of Mg, over pushes and squeezes with
+            |(u, a)| <= 1) above which a grasp counts as able to hold. The margin is the
+            least cone slack of the margin program's point, evaluated from the rows (not
+            the solver's reported optimum), so a grasp without a strictly feasible posture
+            gets a rounding error, never more, on any machine; and it is far above the cone
+            solvers' accuracy, so the posture it certifies is feasible for them too.
         mu_zero: friction coefficient below which a contact is frictionless: no real
             contact is that slippery (lubricated steel is ~0.05), and narrower cones are a
             normal force to within the solvers' accuracy.
@@ -61,6 +68,15 @@ class Tolerances:
         pad: slack on the dome test of a fingertip contact (a cosine).
         antipodal: ``1 + u . Z`` below which a push direction counts as pointing down (the
             smallest turn taking it up is then computed as a special case).
+        opposition_tie: difference of two contacts' opposition scores (cosines) below which
+            they tie for the thumb (the higher contact index is then tried first).
+        plan_clearance: margin, as a fraction of the fingertip radius, that a planned grasp
+            keeps beyond what a solve accepts: every non-fingertip link this far from the
+            object, every two fingers this far apart (a solve accepts >= 0 and no
+            intersection), so that a planned grasp re-solved from rounded contacts holds.
+        plan_reach: [m] margin below ``ik_position`` that a planned grasp's fingertip errors
+            keep (a solve accepts errors below ``ik_position``).
+        plan_pad: [rad] margin inside the pad cone that a planned grasp's contacts keep.
     """
 
     contact_distance: float = 0.10
@@ -69,6 +85,7 @@ class Tolerances:
     centroid_on_com: float = 1e-9
     vertical: float = 1e-12
     on_edge: float = 1e-9
+    on_surface: float = 1e-12
     off_surface: float = 1e-6
     merge: float = 1e-9
     degenerate_facet: float = 1e-14
@@ -81,7 +98,7 @@ class Tolerances:
     rank: float = 1e-10
     cone_solve: float = 1e-9
     cone_sweep: float = 1e-6
-    cone_margin: float = 1e-9
+    cone_margin: float = 1e-6
     mu_zero: float = 1e-3
     refine: float = 1e-9
     ik_position: float = 1e-4
@@ -90,6 +107,10 @@ class Tolerances:
     joint_limit: float = 1e-12
     pad: float = 1e-9
     antipodal: float = 1e-6
+    opposition_tie: float = 1e-9
+    plan_clearance: float = 0.01
+    plan_reach: float = 5e-5
+    plan_pad: float = 0.01
 
 
 tol = Tolerances()
