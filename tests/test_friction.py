@@ -26,7 +26,8 @@ from handpose.posture import direction_from_angles
 from .conftest import SHIPPED, contact_set, point_object, run_cli
 
 G = 9.81
-PLAIN = {"margin": 1.0, "min_normal": 0.0, "push": 0.0}  # the plain Coulomb model (the classes default to inputs.py's margins)
+# the plain Coulomb model (the classes default to inputs.py's margins)
+PLAIN = {"margin": 1.0, "min_normal": 0.0, "push": 0.0}
 
 
 class Reference:

@@ -137,15 +137,19 @@ def test_torque_limits_hold_under_every_push():
 
 
 def test_no_push_is_the_model_without_pushes():
-    """push = 0 adds no rows: the same program, the same optimum as the plain model."""
+    """push = 0 adds no rows: the rest rows of the pushed program alone, and a cheaper optimum."""
     grasp = shipped("cylinder")
-    a = FrictionModel(grasp, 0.5, G)
+    a = FrictionModel(grasp, 0.5, G, margin=1.0, min_normal=0.0, push=P)
     b = FrictionModel(grasp, 0.5, G, margin=1.0, min_normal=0.0, push=0.0)
-    assert a.rows.dims.tolist() == b.rows.dims.tolist()
-    np.testing.assert_array_equal(a.rows.h(fibonacci_sphere(20)), b.rows.h(fibonacci_sphere(20)))
-    ra, rb = friction_result(grasp, 0.5, G), friction_result(grasp, 0.5, G, push=0.0)
-    assert ra.cost == rb.cost
-    np.testing.assert_array_equal(ra.forces, rb.forces)
+    assert b.rows.dims.tolist() == a.rows.dims[: a.rows.rest_cones].tolist() == [3] * grasp.n
+    U = fibonacci_sphere(20)
+    np.testing.assert_array_equal(a.rows.h(U)[:, : a.rows.rest], b.rows.h(U))
+    ra = friction_result(grasp, 0.5, G, margin=1.0, min_normal=0.0, push=P)
+    rb = friction_result(grasp, 0.5, G, margin=1.0, min_normal=0.0, push=0.0)
+    assert rb.friction.push == 0.0 and rb.cost < ra.cost
+    again = b.solve(rb.push_direction)
+    assert again.cost == rb.cost
+    np.testing.assert_array_equal(again.forces, rb.forces)
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -154,8 +158,8 @@ def test_the_optimum_holds_its_pushes_and_costs_more(name):
     without pushes, less than the fixed squeeze of one weight per finger (notes: 0.44-0.86)."""
     grasp = shipped(name)
     res = friction_result(grasp, 0.5, G, margin=2.0, push=P)
-    plain = friction_result(grasp, 0.5, G, margin=2.0)
-    squeeze = friction_result(grasp, 0.5, G, margin=2.0, min_normal=grasp.weight(G))
+    plain = friction_result(grasp, 0.5, G, margin=2.0, push=0.0)
+    squeeze = friction_result(grasp, 0.5, G, margin=2.0, min_normal=grasp.weight(G), push=0.0)
     assert res.feasible
     assert plain.cost < res.cost < squeeze.cost
     model = FrictionModel(grasp, 0.5, G, margin=2.0, push=P)
@@ -192,7 +196,8 @@ def _bisect_capacity(model, u, forces):
 def test_push_capacity_matches_bisection(name):
     """The exact ray exit equals bisection on the planned cones, for squeezed and plain forces."""
     grasp = shipped(name)
-    for kwargs in ({"min_normal": grasp.weight(G)}, {"min_normal": 0.5 * grasp.weight(G), "push": 0.2}):
+    squeezed = {"min_normal": grasp.weight(G), "push": 0.0}
+    for kwargs in (squeezed, {"min_normal": 0.5 * grasp.weight(G), "push": 0.2}):
         model = FrictionModel(grasp, 0.5, G, margin=2.0, **kwargs)
         for u in fibonacci_sphere(6):
             sol = model.solve(u)
@@ -221,7 +226,9 @@ def test_cli_json_reports_pushes(tmp_path):
     plain = json.loads(off.read_text())["posture"]
     grasp = shipped("egg")
     assert plain["push"] == 0.0
-    assert plain["cost"] == pytest.approx(friction_result(grasp, 0.5, G).cost, rel=1e-12)
+    assert plain["cost"] == pytest.approx(
+        friction_result(grasp, 0.5, G, margin=1.0, min_normal=0.0, push=0.0).cost, rel=1e-12
+    )
 
 
 @pytest.mark.parametrize("bad", ["-0.1", "11", "nan", "x"])

@@ -107,7 +107,9 @@ def test_the_json_has_the_plan_fields(tmp_path):
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
     assert doc["kind"] == "plan" and doc["schema_version"] == 3 and doc["realized"] is True
-    assert set(doc["settings"]) == {"hand", "mu", "margin", "min_normal", "push", "response", "top", "candidates", "seed"}
+    assert set(doc["settings"]) == {
+        "hand", "mu", "margin", "min_normal", "push", "response", "top", "candidates", "seed"
+    }
     assert set(doc["stages"]) == {"sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"}
     assert [g["rank"] for g in doc["grasps"]] == [1, 2]
     solve_doc = json.loads(run_cli("solve", "--object", "egg", "--mu", "0.5", "--json", "-").stdout)

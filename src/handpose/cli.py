@@ -109,8 +109,9 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
     p.add_argument(
         "--response",
         choices=d.RESPONSES,
-        help=f"how the forces answer a push: weighted by the hand's stiffness (default {d.DEFAULT_RESPONSE_HAND} "
-        f"with --hand) or the minimum-norm change (default {d.DEFAULT_RESPONSE_POINTS} without)",
+        help="how the forces answer a push: weighted by the hand's stiffness (default "
+        f"{d.DEFAULT_RESPONSE_HAND} with --hand) or the minimum-norm change (default "
+        f"{d.DEFAULT_RESPONSE_POINTS} without)",
     )
     p.add_argument(
         "--torque-limits",
@@ -236,7 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
     batch.add_argument(
         "--response",
         choices=d.RESPONSES,
-        help=f"response to a push (default {d.DEFAULT_RESPONSE_HAND} with a hand, {d.DEFAULT_RESPONSE_POINTS} without)",
+        help=f"response to a push (default {d.DEFAULT_RESPONSE_HAND} with a hand, "
+        f"{d.DEFAULT_RESPONSE_POINTS} without)",
     )
     batch.add_argument(
         "--gravity", type=float, metavar="G", help=f"gravity [m/s^2] (default {d.DEFAULT_GRAVITY:g})"

@@ -459,7 +459,9 @@ def plan(
                 if grasp is None:
                     continue
                 kept.append((p, np.asarray(grasp.contacts.positions)))
-                models.append(FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal, push=push))
+                models.append(
+                    FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal, push=push)
+                )
                 reporter("screen", len(pool) + len(models), candidates)
             counts["sampled"] += len(chunk)
             if not models:
