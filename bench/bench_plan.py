@@ -43,9 +43,9 @@ def realized_cost(obj, scene, positions):
 def best_of(obj, scene, sets, exhaustive):
     """The least realized cost over contact sets: all of them (exhaustive) or the screened best."""
     g = float(scene.gravity)
-    margin, fn = planning_margins(scene, obj.mass * g)
+    margin, fn, push = planning_margins(scene, obj.mass * g)
     grasps = [x for x in (_grasp(obj, p, build_grasp) for p in sets) if x is not None]
-    models = [FrictionModel(gr, MU, g, margin=margin, min_normal=fn) for gr in grasps]
+    models = [FrictionModel(gr, MU, g, margin=margin, min_normal=fn, push=push) for gr in grasps]
     screened, _ = least_costs(models, fibonacci_sphere(COARSE_DIRECTIONS))
     order = np.argsort(screened, kind="stable")
     exact = []

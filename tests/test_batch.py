@@ -29,13 +29,17 @@ from handpose.batch import (
     run_batch,
     run_job,
 )
+from handpose import inputs
 from handpose.exceptions import HandposeError, HandposeWarning, OutputError
 
 from .conftest import ROOT, run_cli
 
 pytest.importorskip("dask.distributed")
 
-SETTINGS = Settings(candidates=40, top=2)
+# the machinery, as planned before pushes (S 2, a squeeze of M g of the 0.2 kg objects, no pushes):
+# every object then has its two grasps
+SETTINGS = Settings(candidates=40, top=2, margin=2.0, min_normal=1.962, push=0.0)
+SETTINGS_FLAGS = ["--margin", "2", "--min-normal", "1.962", "--push", "0"]
 
 
 def _objects(folder: Path, count: int = 6) -> Path:
@@ -194,6 +198,7 @@ def test_a_killed_run_resumes_without_computing_an_object_twice(serial, tmp_path
         "40",
         "--top",
         "2",
+        *SETTINGS_FLAGS,
     ]
     proc = subprocess.Popen(
         [*cmd, "--workers", "2", "--quiet"],
@@ -400,6 +405,8 @@ OTHER = {  # for every field that decides a result, another valid value
     "mu": 0.9,
     "margin": 3.0,
     "min_normal": 1.0,
+    "push": 0.45,
+    "response": "stiffness",  # with a hand (it is the hand's)
     "torque_limits": False,
     "gravity": 5.0,
     "top": 3,
@@ -420,11 +427,19 @@ def test_every_setting_decides_the_key(tmp_path):
     deciding = {f.name for f in dataclasses.fields(Settings) if f.metadata.get("result", True)}
     assert deciding == set(OTHER) and {f.name for f in dataclasses.fields(Settings)} - deciding == {"timeout"}
     for name, value in OTHER.items():
-        other = dataclasses.replace(base, **{name: value}).checked()
-        assert part_key(job, other) != part_key(job, base), name
+        ref = dataclasses.replace(base, hand="allegro_right").checked() if name == "response" else base
+        other = dataclasses.replace(ref, **{name: value}).checked()
+        assert part_key(job, other) != part_key(job, ref), name
     assert part_key(job, dataclasses.replace(base, timeout=5.0)) == part_key(job, base)
     # a default written out is the default
-    spelled = Settings(mu=0.5, margin=2.0, candidates=400, top=5).checked()
+    spelled = Settings(
+        mu=inputs.DEFAULT_MU,
+        margin=inputs.DEFAULT_MARGIN,
+        push=inputs.DEFAULT_PUSH,
+        response=inputs.DEFAULT_RESPONSE_POINTS,
+        candidates=inputs.DEFAULT_CANDIDATES,
+        top=inputs.DEFAULT_TOP,
+    ).checked()
     assert part_key(job, spelled) == part_key(job, base)
     # the object: its content, scale and mass decide too
     changed = dataclasses.replace(job, sha256="0" * 64)

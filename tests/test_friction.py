@@ -26,7 +26,8 @@ from handpose.posture import direction_from_angles
 from .conftest import SHIPPED, contact_set, point_object, run_cli
 
 G = 9.81
-PLAIN = {"margin": 1.0, "min_normal": 0.0}  # the plain Coulomb model (the classes default to S = 2, FN = M g)
+# the plain Coulomb model (the classes default to inputs.py's margins)
+PLAIN = {"margin": 1.0, "min_normal": 0.0, "push": 0.0}
 
 
 class Reference:
@@ -407,7 +408,7 @@ def test_margins_hold_exactly_and_match_the_reference(margin, min_normal):
     for _ in range(8):
         grasp = random_grasp(rng, 3)
         mu = rng.uniform(0.4, 1.2, 3)
-        model = FrictionModel(grasp, mu, G, margin=margin, min_normal=min_normal)
+        model = FrictionModel(grasp, mu, G, margin=margin, min_normal=min_normal, push=0.0)
         ref = MarginReference(grasp, mu, margin, min_normal)
         for sol, value in _agreeing(model, ref, fibonacci_sphere(16)):
             f = np.asarray(sol.forces)
@@ -422,7 +423,7 @@ def test_margins_hold_exactly_and_match_the_reference(margin, min_normal):
 
 def test_the_model_classes_default_to_the_pipelines_margins():
     """Without margins, friction_result and FrictionModel plan as solve does (inputs.py's defaults)."""
-    from handpose.inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS
+    from handpose.inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS, DEFAULT_PUSH
     from handpose.pipeline import solve
     from handpose.scene import Scene
 
@@ -430,12 +431,13 @@ def test_the_model_classes_default_to_the_pipelines_margins():
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
     model = FrictionModel(grasp, 0.5, G)
     assert model.margin == DEFAULT_MARGIN and model.min_normal == DEFAULT_MIN_NORMAL_WEIGHTS * obj.mass * G
+    assert model.push == DEFAULT_PUSH
     by_default = friction_result(grasp, 0.5, G)
     piped = solve(Scene(object="egg", mu=0.5, gravity=G)).posture
     assert by_default.cost == piped.cost
     np.testing.assert_array_equal(by_default.forces, piped.forces)
-    plain = friction_result(grasp, 0.5, G, **PLAIN)  # S = 1, FN = 0: asked for, given
-    assert plain.friction.margin == 1.0 and plain.friction.min_normal == 0.0
+    plain = friction_result(grasp, 0.5, G, **PLAIN)  # S = 1, FN = 0, no pushes: asked for, given
+    assert plain.friction.margin == 1.0 and plain.friction.min_normal == 0.0 and plain.friction.push == 0.0
     assert plain.cost < by_default.cost
 
 
@@ -444,11 +446,11 @@ def test_the_global_optimum_with_margins_keeps_them(name):
     """The optimum with S = 1.5, FN = 0.3 N: every contact keeps both; a sweep does not beat it."""
     obj = load_object(name)
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
-    res = friction_result(grasp, 0.5, G, margin=1.5, min_normal=0.3)
+    res = friction_result(grasp, 0.5, G, margin=1.5, min_normal=0.3, push=0.0)
     assert res.feasible and res.friction.margin == 1.5 and res.friction.min_normal == 0.3
     assert (res.friction.normal_forces >= 0.3 - 1e-9).all()
     assert (res.friction.friction_usage <= 1 / 1.5 + 1e-7).all()
-    model = FrictionModel(grasp, 0.5, G, margin=1.5, min_normal=0.3)
+    model = FrictionModel(grasp, 0.5, G, margin=1.5, min_normal=0.3, push=0.0)
     assert res.cost <= model.solve_many(fibonacci_sphere(5000)).cost.min() * (1 + 1e-3)
 
 
@@ -462,7 +464,7 @@ def test_batch_verdicts_match_clarabel_with_little_friction_and_margins():
         grasp = random_grasp(rng, n)
         mu = float(10 ** rng.uniform(-3, -1))
         model = FrictionModel(
-            grasp, mu, G, margin=float(rng.uniform(1, 2)), min_normal=float(rng.uniform(0, 1))
+            grasp, mu, G, margin=float(rng.uniform(1, 2)), min_normal=float(rng.uniform(0, 1)), push=0.0
         )
         U = fibonacci_sphere(100)
         batch = model.solve_many(U)
@@ -527,7 +529,7 @@ def test_a_certified_grasp_holds_even_when_every_exact_solve_fails(monkeypatch):
     obj = load_object("cylinder")
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
     for mu, squeeze in ((0.05, False), (0.8, True)):  # a small cap (posture margin), squeezing holds
-        model = FrictionModel(grasp, mu, G, margin=1.0, min_normal=0.1)
+        model = FrictionModel(grasp, mu, G, margin=1.0, min_normal=0.1, push=0.0)
         assert (model.squeeze_margin() > 1e-6) == squeeze
 
         def nothing(U, accuracy, model=model):
@@ -554,7 +556,7 @@ def test_a_frictionless_question_gets_information_not_advice():
     from handpose.pipeline import solve
     from handpose.scene import Scene
 
-    sol = solve(Scene(object="box", mu=0.0))
+    sol = solve(Scene(object="box", mu=0.0, min_normal=2.943))  # a squeeze of M g, asked for
     assert not sol.realized
     assert "with mu = 0 planned with min_normal 2.943 N" in sol.reason  # a margin does nothing at mu 0
     assert "would have to pull (best friction-cone margin" in sol.reason

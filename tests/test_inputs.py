@@ -37,6 +37,8 @@ def test_batch_settings_plan_what_plan_plans(hand):
     assert Settings(hand=hand, candidates=7).checked().candidates == 7  # asked for, given
     assert Settings(hand=hand, mu=None).checked().mu == inputs.DEFAULT_MU
     assert Settings(hand=hand).checked().margin == inputs.DEFAULT_MARGIN
+    assert Settings(hand=hand).checked().push == inputs.DEFAULT_PUSH
+    assert Settings(hand=hand).checked().response == inputs.default_response(hand)
 
 
 def test_one_name_for_the_default_friction_coefficient():
@@ -110,13 +112,16 @@ def test_whole_numbers_refuse_booleans_floats_and_out_of_range():
 
 
 def test_margins_default_and_check_in_one_rule():
-    """None takes the default (S, FN = k M g); given values are checked against the same ranges."""
+    """None takes the default (S, FN = k M g, P); given values are checked against the same ranges."""
     weight = 2.0
     assert inputs.margins(None, None, weight) == (
         inputs.DEFAULT_MARGIN,
         inputs.DEFAULT_MIN_NORMAL_WEIGHTS * weight,
+        inputs.DEFAULT_PUSH,
     )
-    assert inputs.margins(1.0, 0.0, weight) == (1.0, 0.0)
+    assert inputs.margins(1.0, 0.0, weight, 0.0) == (1.0, 0.0, 0.0)
+    with pytest.raises(InputError, match=r"push must be in \[0, 10\] Mg"):
+        inputs.margins(None, None, weight, -0.1)
     with pytest.raises(InputError, match=r"margin must be in \[1, 100\]"):
         inputs.margins(0.5, None, weight)
     with pytest.raises(InputError, match=r"\[0, 1000 M g\] N \(M g = 2 N here: \[0, 2000\] N\)"):
@@ -132,15 +137,17 @@ def test_every_friction_entry_point_reads_the_margins_from_the_rules_module(monk
 
     monkeypatch.setattr(inputs, "DEFAULT_MARGIN", 3.0)
     monkeypatch.setattr(inputs, "DEFAULT_MIN_NORMAL_WEIGHTS", 0.5)
+    monkeypatch.setattr(inputs, "DEFAULT_PUSH", 0.2)
     obj = load_object("box")
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
     weight = obj.mass * inputs.DEFAULT_GRAVITY
     model = FrictionModel(grasp, 0.5)
-    assert (model.margin, model.min_normal) == (3.0, 0.5 * weight)
+    assert (model.margin, model.min_normal, model.push) == (3.0, 0.5 * weight, 0.2)
     fr = friction_result(grasp, 0.5).friction
-    assert (fr.margin, fr.min_normal) == (3.0, 0.5 * weight)
+    assert (fr.margin, fr.min_normal, fr.push) == (3.0, 0.5 * weight, 0.2)
     fr = handpose.solve(Scene(object="box", mu=0.5)).posture.friction
-    assert (fr.margin, fr.min_normal) == (3.0, 0.5 * weight)
+    assert (fr.margin, fr.min_normal, fr.push) == (3.0, 0.5 * weight, 0.2)
+    assert Settings().checked().push == 0.2
 
 
 def test_the_cli_help_states_the_rules_modules_defaults(monkeypatch, capsys):
@@ -150,7 +157,9 @@ def test_the_cli_help_states_the_rules_modules_defaults(monkeypatch, capsys):
     monkeypatch.setattr(inputs, "DEFAULT_TOP", 7)
     monkeypatch.setattr(inputs, "HAND_CANDIDATES", 1234)
     monkeypatch.setattr(inputs, "DEFAULT_MARGIN", 2.5)
+    monkeypatch.setattr(inputs, "DEFAULT_PUSH", 0.45)
     with pytest.raises(SystemExit):
         cli.main(["plan", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "(default 7)" in text and "1234 with a hand" in text and "default 2.5" in text
+    assert "default 0.45" in text

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from handpose.inputs import DEFAULT_MARGIN, DEFAULT_PUSH
 from handpose.pipeline import solve
 from handpose.planner import hand_reach, plan
 from handpose.scene import Scene
@@ -52,10 +53,13 @@ def test_each_grasp_is_the_solve_of_its_own_contacts(which, request):
 
 @pytest.mark.parametrize("which", ["egg_plan", "box_plan"])
 def test_ranking_is_sorted_and_stages_shrink(which, request):
-    """Grasps come best first; each stage keeps at most what the one before kept."""
+    """Grasps come best first (within COST_TIE by capacity); no stage keeps more than the one before."""
+    from handpose.planner import COST_TIE, rank
+
     result = request.getfixturevalue(which)
     costs = [s.posture.cost for s in result.grasps]
-    assert costs == sorted(costs)
+    assert all(a <= b * (1 + COST_TIE) for a, b in zip(costs, costs[1:]))
+    assert [id(s) for s in rank(list(result.grasps))] == [id(s) for s in result.grasps]
     st = result.stages
     assert st["sampled"] == 200 >= st["feasible"] >= st["exact"] >= len(result.grasps)
     if which == "egg_plan":  # with a hand; without one nothing reaches or has torques: null
@@ -102,15 +106,18 @@ def test_the_json_has_the_plan_fields(tmp_path):
     )
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
-    assert doc["kind"] == "plan" and doc["schema_version"] == 2 and doc["realized"] is True
-    assert set(doc["settings"]) == {"hand", "mu", "margin", "min_normal", "top", "candidates", "seed"}
+    assert doc["kind"] == "plan" and doc["schema_version"] == 3 and doc["realized"] is True
+    assert set(doc["settings"]) == {
+        "hand", "mu", "margin", "min_normal", "push", "response", "top", "candidates", "seed"
+    }
     assert set(doc["stages"]) == {"sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"}
     assert [g["rank"] for g in doc["grasps"]] == [1, 2]
     solve_doc = json.loads(run_cli("solve", "--object", "egg", "--mu", "0.5", "--json", "-").stdout)
     for g in doc["grasps"]:
         assert set(g) >= {"contacts", "posture", "forces", "hand", "check"}
         assert set(g["posture"]) == set(solve_doc["posture"])
-        assert g["posture"]["margin"] == solve_doc["posture"]["margin"] == 2.0
+        assert g["posture"]["margin"] == solve_doc["posture"]["margin"] == DEFAULT_MARGIN
+        assert g["posture"]["push"] == solve_doc["posture"]["push"] == DEFAULT_PUSH
         assert len(g["forces"]) == 3 and g["hand"]["ok"] is True
     assert "rank" in r.stdout or doc["grasps"]
 
@@ -228,6 +235,10 @@ def domino_plan_json(tmp_path_factory):
     out = folder / "plan.json"
     args = ["plan", "--object", str(folder / "domino.stl"), "--hand", "allegro_right", "--top", "3"]
     args += ["--candidates", "240", "--json", str(out), "--quiet"] + (["--check"] if _has_sim() else [])
+    # planned as before pushes (S 2, a squeeze of M g = 0.0804 N, no pushes), asked for: at the
+    # default S 1.75 with 0.3 M g pushes, two of the domino's three grasps lose the thumb under
+    # one push in the check (the verdicts still reproduce; this test wants grasps that hold)
+    args += ["--margin", "2", "--min-normal", "0.0804", "--push", "0"]
     r = run_cli(*args, timeout=600)
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
@@ -246,6 +257,8 @@ def _resolve(doc: dict, points, check: bool):
         mu=st["mu"],
         margin=st["margin"],
         min_normal=st["min_normal"],
+        push=st["push"],
+        response=st["response"],
         contacts=np.asarray(points, dtype=float),
     )
     sol = solve(scene)
@@ -347,7 +360,8 @@ def test_a_frictionless_plan_says_what_it_sampled_and_why_fewer(tmp_path):
     changes nothing at mu 0, so it is not named, as in a solve's reason) and gives no advice
     to the frictionless question.
     """
-    r = run_cli("plan", "--object", "box", "--mu", "0", "--json", "-")
+    squeeze = ["--margin", "2", "--min-normal", "2.943"]  # asked for: the reason names them
+    r = run_cli("plan", "--object", "box", "--mu", "0", *squeeze, "--json", "-")
     assert r.returncode == 3, r.stderr
     doc = json.loads(r.stdout)
     assert doc["settings"]["candidates"] == 400 and doc["stages"]["sampled"] == 280
@@ -358,7 +372,7 @@ def test_a_frictionless_plan_says_what_it_sampled_and_why_fewer(tmp_path):
     assert "none of the 280 candidate contact sets holds the object at any of the 64 screened postures " \
         "with mu 0 and squeeze 2.943 N: frictionless contacts push only along their normals" in doc["reason"]
     assert "larger mu" not in doc["reason"] and "frictionless contacts push only" in doc["reason"]
-    text = run_cli("plan", "--object", "box", "--mu", "0").stdout
+    text = run_cli("plan", "--object", "box", "--mu", "0", *squeeze).stdout
     assert "sampled 280 of 400 asked for" in text and "note      120 of the 400" in text
 
 

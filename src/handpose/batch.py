@@ -118,6 +118,9 @@ class Settings:
         margin: friction safety factor S (default ``inputs.DEFAULT_MARGIN``).
         min_normal: squeeze of every contact [N] (default None:
             ``inputs.DEFAULT_MIN_NORMAL_WEIGHTS`` object weights).
+        push: pushes the forces hold [Mg] (default ``inputs.DEFAULT_PUSH``).
+        response: how the forces answer a push (default
+            :func:`handpose.inputs.default_response` of the hand).
         torque_limits: keep the joint torques within the hand's limits (with a hand).
         gravity: [m/s^2].
         top: grasps per object.
@@ -131,6 +134,8 @@ class Settings:
     mu: float | tuple[float, ...] | None = None
     margin: float | None = None
     min_normal: float | None = None
+    push: float | None = None
+    response: str | None = None
     torque_limits: bool = inputs.DEFAULT_TORQUE_LIMITS
     gravity: float = DEFAULT_GRAVITY
     top: int = inputs.DEFAULT_TOP
@@ -149,11 +154,14 @@ class Settings:
         from .inputs import (
             DEFAULT_MARGIN,
             DEFAULT_MU,
+            DEFAULT_PUSH,
             check_gravity,
             check_margin,
             check_min_normal,
             check_mu,
             check_plan_counts,
+            check_push,
+            check_response,
             default_candidates,
             parse_mu,
             positive,
@@ -168,6 +176,8 @@ class Settings:
             mu = mu[0]
         margin = check_margin(DEFAULT_MARGIN if self.margin is None else self.margin)
         min_normal = None if self.min_normal is None else check_min_normal(self.min_normal)
+        push = check_push(DEFAULT_PUSH if self.push is None else self.push)
+        response = check_response(self.response, hand)
         for name in ("torque_limits", "check"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
@@ -179,6 +189,8 @@ class Settings:
             mu=mu,
             margin=margin,
             min_normal=min_normal,
+            push=push,
+            response=response,
             gravity=check_gravity(self.gravity),
             top=top,
             candidates=candidates,
@@ -617,6 +629,10 @@ def _grasp_row(task: Task, rank: int, sol: Any) -> dict[str, Any]:
         friction_usage=None if fr is None else np.asarray(fr.friction_usage, dtype=float).tolist(),
         margin=None if fr is None else float(fr.margin),
         min_normal=None if fr is None else float(fr.min_normal),
+        push=None if fr is None else float(fr.push),
+        response=None if fr is None else fr.response,
+        push_capacity=None if fr is None or fr.push_capacity is None else float(fr.push_capacity),
+        worst_usage=None if fr is None else np.asarray(fr.worst_usage, dtype=float).tolist(),
         hand=None if hand is None else hand.name,
         joints=None if hand is None else [(k, float(v)) for k, v in hand.joints.items()],
         base_pose=None if hand is None else _rows(hand.base_pose),
@@ -656,6 +672,10 @@ def schema() -> Any:
             ("friction_usage", pa.list_(f64)),
             ("margin", f64),
             ("min_normal", f64),
+            ("push", f64),
+            ("response", pa.string()),
+            ("push_capacity", f64),
+            ("worst_usage", pa.list_(f64)),
             ("hand", pa.string()),
             ("joints", pa.map_(pa.string(), f64)),
             ("base_pose", matrix),
@@ -669,7 +689,8 @@ def schema() -> Any:
 COLUMNS = (
     "key object path sha256 scale mass density seed status error rank cost phi theta rotation "
     "gravity_direction "
-    "contacts normals forces normal_forces friction_usage margin min_normal hand joints base_pose "
+    "contacts normals forces normal_forces friction_usage margin min_normal push response push_capacity "
+    "worst_usage hand joints base_pose "
     "torque_ok check_ok seconds"
 ).split()
 

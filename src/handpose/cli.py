@@ -100,6 +100,20 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
         f"{d.DEFAULT_MIN_NORMAL_WEIGHTS:g} M g, at most {d.MIN_NORMAL_WEIGHTS[1]:g} M g)",
     )
     p.add_argument(
+        "--push",
+        type=float,
+        metavar="P",
+        help=f"the forces also hold pushes of P M g at the COM along the six world axes (with --mu; "
+        f"default {d.DEFAULT_PUSH:g}, 0: none, at most {d.PUSH[1]:g})",
+    )
+    p.add_argument(
+        "--response",
+        choices=d.RESPONSES,
+        help="how the forces answer a push: weighted by the hand's stiffness (default "
+        f"{d.DEFAULT_RESPONSE_HAND} with --hand) or the minimum-norm change (default "
+        f"{d.DEFAULT_RESPONSE_POINTS} without)",
+    )
+    p.add_argument(
         "--torque-limits",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -218,6 +232,15 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"squeeze [N] (default {d.DEFAULT_MIN_NORMAL_WEIGHTS:g} M g)",
     )
     batch.add_argument(
+        "--push", type=float, metavar="P", help=f"pushes to hold [Mg] (default {d.DEFAULT_PUSH:g})"
+    )
+    batch.add_argument(
+        "--response",
+        choices=d.RESPONSES,
+        help=f"response to a push (default {d.DEFAULT_RESPONSE_HAND} with a hand, "
+        f"{d.DEFAULT_RESPONSE_POINTS} without)",
+    )
+    batch.add_argument(
         "--gravity", type=float, metavar="G", help=f"gravity [m/s^2] (default {d.DEFAULT_GRAVITY:g})"
     )
     batch.add_argument(
@@ -301,6 +324,8 @@ def _scene_from_args(args: argparse.Namespace) -> Any:
         mu=mu,
         margin=args.margin,
         min_normal=args.min_normal,
+        push=args.push,
+        response=args.response,
         torque_limits=args.torque_limits,
         hand=args.hand,
         title=args.title,
@@ -440,6 +465,8 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         mu=None if args.mu is None else parse_mu(args.mu),
         margin=args.margin,
         min_normal=args.min_normal,
+        push=args.push,
+        response=args.response,
         torque_limits=DEFAULT_TORQUE_LIMITS if args.torque_limits is None else args.torque_limits,
         gravity=DEFAULT_GRAVITY if args.gravity is None else args.gravity,
         top=DEFAULT_TOP if args.top is None else args.top,

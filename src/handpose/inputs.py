@@ -31,11 +31,18 @@ DEFAULT_TORQUE_LIMITS = True  # with a hand and friction, the posture search kee
 # and the physics check simulates a frictionless (paper's) solution with it
 DEFAULT_MU = 0.5
 # the margins friction grasps are planned with, by the pipeline and the model classes alike:
-# a friction safety factor S = 2 and a squeeze of one object weight per finger. The smallest
-# round values with which every shipped grasp held in all nine simulated cases, in the
-# Allegro hand and with point fingers (bench/bench_check.py; README "Margins").
-DEFAULT_MARGIN = 2.0
-DEFAULT_MIN_NORMAL_WEIGHTS = 1.0  # [Mg] per contact
+# forces that hold pushes of 0.3 M g along the six world axes (the check's pushes) within
+# cones narrowed by a friction safety factor S, and no fixed squeeze. S is the smallest
+# value of the grid in bench/bench_least_force.py with which every shipped grasp and every
+# top-5 planned one held in all nine simulated cases (README "Margins").
+DEFAULT_MARGIN = 1.75
+DEFAULT_MIN_NORMAL_WEIGHTS = 0.0  # [Mg] per contact
+DEFAULT_PUSH = 0.3  # [Mg] pushes along the six world axes the forces must hold (the check's)
+RESPONSES = ("min_norm", "stiffness")  # how the contact forces answer a push
+# the response when none is given: the hand's own compliance where there is a hand (it
+# matched MuJoCo's pad forces better; README "Response models"), else the minimum-norm one
+DEFAULT_RESPONSE_HAND = "stiffness"
+DEFAULT_RESPONSE_POINTS = "min_norm"
 DEFAULT_TOP = 5  # grasps a plan returns
 DEFAULT_CANDIDATES = 400  # contact sets a plan samples without a hand ...
 HAND_CANDIDATES = 1000  # ... and with one (its IK decides what is kept: more are needed)
@@ -49,6 +56,7 @@ GRAVITY = (1e-3, 1e3)  # [m/s^2]
 SIZE = (1e-4, 1e3)  # [m]: object size (largest extent) after scaling
 MU = (0.0, 10.0)  # friction coefficient; below tol.mu_zero a contact is frictionless
 CONTACTS = (3, 64)  # number of contacts
+PUSH = (0.0, 10.0)  # [Mg] disturbance pushes of the friction model
 MARGIN = (1.0, 100.0)  # friction safety factor S
 MIN_NORMAL_WEIGHTS = (0.0, 1000.0)  # [Mg] the squeeze FN, in object weights
 # a plan's candidate contact sets: about 30 ms each, so 1e5 is about an hour. The screen runs in
@@ -147,20 +155,47 @@ def check_min_normal(value: Any, weight: float | None = None) -> float:
     return v
 
 
-def margins(margin: Any, min_normal: Any, weight: float) -> tuple[float, float]:
-    """(S, FN [N]) a friction grasp is planned with: the given ones, else the defaults, checked.
+def check_push(value: Any) -> float:
+    """Return a push P [Mg] within :data:`PUSH`."""
+    return number("push", value, PUSH, "Mg")
+
+
+def default_response(hand: Any) -> str:
+    """How the forces answer a push when none is said: see :data:`DEFAULT_RESPONSE_HAND`."""
+    return DEFAULT_RESPONSE_POINTS if hand in (None, "none") else DEFAULT_RESPONSE_HAND
+
+
+def check_response(value: Any, hand: Any = None) -> str:
+    """Return a response model (one of :data:`RESPONSES`), or the default for ``hand`` if None.
+
+    Raises:
+        InputError: an unknown name, or ``stiffness`` without a hand (it is the hand's).
+    """
+    if value is None:
+        return default_response(hand)
+    if value not in RESPONSES:
+        raise InputError(f"unknown response {value!r}; known: {', '.join(RESPONSES)}")
+    if value == "stiffness" and hand in (None, "none"):
+        raise InputError("the stiffness response needs a hand (--hand): without one the response is min_norm")
+    return str(value)
+
+
+def margins(margin: Any, min_normal: Any, weight: float, push: Any = None) -> tuple[float, float, float]:
+    """(S, FN [N], P [Mg]) a friction grasp is planned with: the given ones, else the defaults, checked.
 
     The default squeeze is relative to the weight, ``DEFAULT_MIN_NORMAL_WEIGHTS * M g``, so
-    that a heavy and a light object are held alike.
+    that a heavy and a light object are held alike; so are the pushes, P M g.
 
     Args:
         margin: the friction safety factor S, or None for :data:`DEFAULT_MARGIN`.
         min_normal: the squeeze [N], or None for :data:`DEFAULT_MIN_NORMAL_WEIGHTS` x M g.
         weight: the object's weight M g [N].
+        push: the pushes the forces must hold [Mg], or None for :data:`DEFAULT_PUSH`.
     """
     S = check_margin(DEFAULT_MARGIN if margin is None else margin)
     FN = check_min_normal(DEFAULT_MIN_NORMAL_WEIGHTS * weight if min_normal is None else min_normal, weight)
-    return S, FN
+    P = check_push(DEFAULT_PUSH if push is None else push)
+    return S, FN, P
 
 
 def whole(name: str, value: Any, bounds: tuple[int, int]) -> int:

@@ -18,7 +18,15 @@ import numpy as np
 from .contacts import ContactSet, project_contacts
 from .exceptions import ContactError, HandposeWarning, InputError
 from .grasp import Grasp, build_grasp
-from .inputs import DEFAULT_MU, check_gravity, check_margin, check_min_normal, margins
+from .inputs import (
+    DEFAULT_MU,
+    check_gravity,
+    check_margin,
+    check_min_normal,
+    check_push,
+    check_response,
+    margins,
+)
 from .objects import RigidObject, load_object
 from .posture import PostureResult, evaluate_posture, optimal_posture
 from .scene import Scene
@@ -71,7 +79,7 @@ class Solution:
         return None
 
     def to_dict(self) -> dict[str, Any]:
-        """Return the result as the JSON document of schema 2 (see the README)."""
+        """Return the result as the JSON document of schema 3 (see the README)."""
         from .report import to_dict
 
         return to_dict(self)
@@ -165,13 +173,16 @@ def solve_object(obj: RigidObject, scene: Scene, timings: dict[str, float] | Non
 
 
 def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[PostureResult, Any]:
-    """The joint torques holding the planned forces; over the limits, the torque-limited posture.
+    """The joint torques holding the planned forces; the posture again with the hand's torques and stiffness.
 
-    Stages: the friction optimum (no torque limits) places the object; the IK puts the hand
-    on it; the torques follow. When a joint is over its limit, the posture search runs
-    again with the torque limits as constraints, the hand kept rigid with the object (its
-    configuration relative to the object does not depend on the posture: the wrist is
-    free), and the hand is turned with the object to the new posture.
+    Stages: the friction optimum (no torque limits, the minimum-norm response to pushes)
+    places the object; the IK puts the hand on it; the torques follow. With pushes (and the
+    ``stiffness`` response, the default with a hand) or when a joint is over its limit at
+    rest or under a push, the posture search runs again with the hand's stiffness weighting
+    the response to the pushes and the torque limits as constraints in every state, the
+    hand kept rigid with the object (its configuration relative to the object does not
+    depend on the posture: the wrist is free), and the hand is turned with the object to
+    the new posture. When that search finds nothing, the first posture is kept and judged.
     """
     from .friction import friction_result
     from .tolerances import tol
@@ -179,24 +190,107 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
 
     tm = torque_map(hand, posture.grasp.contacts)
     tau = tm.torques(posture.push_direction, g, posture.forces)
-    over = bool((np.abs(tau) > tm.limits * (1 + tol.cone_solve)).any())
-    limited = posture.friction is not None and posture.mode == "optimal" and scene.torque_limits
-    if over and limited:
-        fr = posture.friction
+    fr = posture.friction
+    over = _over_limits(posture, tm, g) if posture.feasible else False
+    optimal = fr is not None and posture.mode == "optimal" and posture.feasible
+    stiff = optimal and fr.push > 0 and planning_response(scene) == "stiffness"
+    if optimal and (stiff or (over and scene.torque_limits)):
         better = friction_result(
             posture.grasp,
             fr.mu,
             g,
             margin=fr.margin,
             min_normal=fr.min_normal,
-            torques=tm,
+            torques=tm if scene.torque_limits else None,
             starts=posture.push_direction[None],
+            push=fr.push,
+            stiffness=_hand_stiffness(posture.grasp, tm) if stiff else None,
         )
         if better.feasible:
             posture, hand = better, hand.moved(better.object_pose)
             tm = torque_map(hand, posture.grasp.contacts)
             tau = tm.torques(posture.push_direction, g, posture.forces)
-    return posture, hand.with_torques(dict(zip(tm.joints, tau.tolist())), tol.cone_solve)
+    if posture.friction is not None and posture.feasible:
+        posture = _with_hand_capacity(posture, tm, g)
+    hand = hand.with_torques(dict(zip(tm.joints, tau.tolist())), tol.cone_solve)
+    pushed = _pushed_torques(posture, tm, g)
+    if hand.holds and pushed is not None:
+        j, value, limit = pushed
+        hand = dataclasses.replace(
+            hand,
+            torque_ok=False,
+            reason=f"joint {j} would have to apply {value:.3g} N m under a push of "
+            f"{posture.friction.push:g} M g, over its {limit:.3g} N m limit: the grasp needs more force than "
+            "the hand can deliver",
+        )
+    return posture, hand
+
+
+def _pushed_torques(posture: PostureResult, tm: Any, g: float) -> tuple[str, float, float] | None:
+    """(joint, |torque| [N m], limit) of the joint furthest over its limit under a push, or None."""
+    from .tolerances import tol
+
+    fr = posture.friction
+    if fr is None or fr.push == 0 or not posture.feasible:
+        return None
+    u = posture.push_direction
+    states = _disturbed_model(posture, tm, g).disturbed_forces(u, posture.forces)
+    tau = np.array([tm.torques(u, g, f) for f in states])
+    ratio = np.abs(tau).max(axis=0) / tm.limits
+    k = int(np.argmax(ratio))
+    if ratio[k] <= 1 + tol.cone_solve:
+        return None
+    return tm.joints[k], float(np.abs(tau[:, k]).max()), float(tm.limits[k])
+
+
+def _disturbed_model(posture: PostureResult, tm: Any, g: float) -> Any:
+    """The posture's friction model with the hand's torque limits (and its response to pushes)."""
+    from .friction import FrictionModel
+
+    fr = posture.friction
+    stiffness = _hand_stiffness(posture.grasp, tm) if fr.response == "stiffness" else None
+    return FrictionModel(
+        posture.grasp,
+        fr.mu,
+        g,
+        margin=fr.margin,
+        min_normal=fr.min_normal,
+        torques=tm,
+        push=fr.push,
+        stiffness=stiffness,
+    )
+
+
+def _hand_stiffness(grasp: Grasp, tm: Any) -> np.ndarray:
+    """(3n, 3n) the contacts' stiffness in the hand the check simulates [N/m], mesh axes.
+
+    The joints' stiffness is the check's controller gain; a pad contact's is MuJoCo's for
+    its ``solref`` time constant with the object's mass, ``M / (d_max t_c)^2``.
+    """
+    from .sim import SimSettings
+    from .torques import contact_stiffness
+
+    s = SimSettings()
+    pad = grasp.object.mass / (s.contact_dmax * s.contact_timeconst) ** 2
+    return contact_stiffness(tm, s.joint_stiffness, pad)
+
+
+def _over_limits(posture: PostureResult, tm: Any, g: float) -> bool:
+    """Whether a joint is over its limit at rest or, with pushes, under any of them."""
+    from .tolerances import tol
+
+    u = posture.push_direction
+    states = [np.asarray(posture.forces)]
+    if posture.friction is not None and posture.friction.push > 0:
+        states += list(_disturbed_model(posture, tm, g).disturbed_forces(u, posture.forces))
+    return any(bool((np.abs(tm.torques(u, g, f)) > tm.limits * (1 + tol.cone_solve)).any()) for f in states)
+
+
+def _with_hand_capacity(posture: PostureResult, tm: Any, g: float) -> PostureResult:
+    """The posture with its push capacity counting the hand's torque limits too."""
+    capacity = _disturbed_model(posture, tm, g).push_capacity(posture.push_direction, posture.forces)
+    friction = dataclasses.replace(posture.friction, push_capacity=capacity)
+    return dataclasses.replace(posture, friction=friction)
 
 
 def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
@@ -204,8 +298,8 @@ def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
     if scene.mu is not None:
         from .friction import friction_result
 
-        margin, min_normal = planning_margins(scene, grasp.weight(g))
-        return friction_result(grasp, scene.mu, g, given, margin=margin, min_normal=min_normal)
+        margin, min_normal, push = planning_margins(scene, grasp.weight(g))
+        return friction_result(grasp, scene.mu, g, given, margin=margin, min_normal=min_normal, push=push)
     if given is not None:
         return evaluate_posture(grasp, given[0], given[1], g)
     return optimal_posture(grasp, g, method=scene.method)
@@ -217,21 +311,33 @@ def _check_margins(scene: Scene) -> None:
         check_margin(scene.margin)
     if scene.min_normal is not None:
         check_min_normal(scene.min_normal)  # the upper bound, M g times a factor, once loaded
-    if scene.mu is None and (scene.margin is not None or scene.min_normal is not None):
+    if scene.push is not None:
+        check_push(scene.push)
+    check_response(scene.response, scene.hand)
+    planned = (scene.margin, scene.min_normal, scene.push)
+    if scene.mu is None and any(v is not None for v in planned):
         warnings.warn(
-            "margin and min_normal plan friction grasps (--mu); the paper's push-or-pull model has no "
+            "margin, min_normal and push plan friction grasps (--mu); the paper's push-or-pull model has no "
             "friction, so they are not used",
             HandposeWarning,
             stacklevel=3,
         )
 
 
-def planning_margins(scene: Scene, weight: float) -> tuple[float, float]:
-    """(S, FN [N]) a friction grasp is planned with: the scene's, else the defaults.
+def planning_margins(scene: Scene, weight: float) -> tuple[float, float, float]:
+    """(S, FN [N], P [Mg]) a friction grasp is planned with: the scene's, else the defaults.
 
     The rule is :func:`handpose.inputs.margins`, which the model classes apply too.
     """
-    return margins(scene.margin, scene.min_normal, weight)
+    return margins(scene.margin, scene.min_normal, weight, scene.push)
+
+
+def planning_response(scene: Scene) -> str:
+    """How the forces answer a push: the scene's, else ``stiffness`` with a hand, ``min_norm`` without.
+
+    The rule is :func:`handpose.inputs.check_response`.
+    """
+    return check_response(scene.response, scene.hand)
 
 
 def _hand_spec(name: str | None) -> str | None:

@@ -73,6 +73,7 @@ REACH_SAMPLES = 4000  # finger configurations sampled to find a hand's reach
 REACH_PERCENTILES = (2.0, 98.0)  # of the opposing configurations' apertures and spacings
 SPACING_SLACK = 0.002  # [m] index and middle tips stay this much farther apart than touching
 PROGRESS_EVERY = 0.25  # [s] between progress reports
+COST_TIE = 1e-3  # grasps whose costs are within this share of each other: the larger push capacity first
 # candidates per batched screen: memory is bounded by it, not by the candidate count (the
 # default counts fit in one chunk, as one batch)
 SCREEN_CHUNK = 1024
@@ -186,7 +187,7 @@ class Plan:
         return bool(self.grasps)
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON document (schema 2, ``kind: "plan"``; see the README)."""
+        """The JSON document (schema 3, ``kind: "plan"``; see the README)."""
         from .report import plan_dict
 
         return plan_dict(self)
@@ -373,7 +374,7 @@ def plan(
     from .grasp import build_grasp
     from .objects import load_object
     from .pipeline import check as run_check
-    from .pipeline import check_scene, planning_margins, solve_object
+    from .pipeline import check_scene, planning_margins, planning_response, solve_object
 
     top, candidates, seed = check_plan_counts(
         DEFAULT_TOP if top is None else top,
@@ -391,13 +392,15 @@ def plan(
     obj = load_object(scene.object, scale=scene.scale, mass=scene.mass, density=scene.density)
     timings["load"] = time.perf_counter() - t0
     g = float(scene.gravity)
-    margin, min_normal = planning_margins(scene, obj.mass * g)
+    margin, min_normal, push = planning_margins(scene, obj.mass * g)
     hand = None if scene.hand in (None, "none") else scene.hand
     settings = {
         "hand": "none" if hand is None else str(scene.hand),
         "mu": scene.mu,
         "margin": margin,
         "min_normal": min_normal,
+        "push": push,
+        "response": planning_response(scene),
         "top": top,
         "candidates": candidates,
         "seed": seed,
@@ -457,7 +460,9 @@ def plan(
                 if grasp is None:
                     continue
                 kept.append((p, np.asarray(grasp.contacts.positions)))
-                models.append(FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal))
+                models.append(
+                    FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal, push=push)
+                )
                 reporter("screen", len(pool) + len(models), candidates)
             counts["sampled"] += len(chunk)
             if not models:
@@ -469,7 +474,7 @@ def plan(
     def model_of(k: int) -> Any:
         """The friction model of pool entry k, built again (the same input gives the same model)."""
         grasp = _grasp(obj, pool[k][2], build_grasp)
-        return FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal)
+        return FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal, push=push)
 
     exact: list[tuple[float, int]] = []  # (exact cost, index into pool)
     state = {"best": math.inf, "t_exact": 0.0}
@@ -577,7 +582,7 @@ def plan(
         grasps = checked
         stages["checked"], stages["held"] = counts["checked"], counts["held"]
         timings["check"] = time.perf_counter() - t
-    grasps.sort(key=lambda s: (s.posture.cost, _key(s)))
+    grasps = rank(grasps)
     reason = None
     if not grasps:
         misfits = sampled.too_small + sampled.too_large
@@ -601,6 +606,29 @@ def _kept(sol: Any) -> bool:
     JSON, even from contacts rounded to 9 digits, gets the same verdict.
     """
     return bool(sol.realized) and (sol.hand is None or sol.hand.margin_reason() is None)
+
+
+def rank(grasps: list[Any]) -> list[Any]:
+    """The grasps by cost; runs of costs within ``COST_TIE`` of the run's cheapest by push capacity.
+
+    A larger capacity (the push the planned forces still hold, :attr:`FrictionDetails.push_capacity`)
+    first; equal capacities keep the cost order.
+    """
+    ordered = sorted(grasps, key=lambda s: (s.posture.cost, _key(s)))
+    out: list[Any] = []
+    while ordered:
+        head = ordered[0].posture.cost
+        run = [s for s in ordered if s.posture.cost <= head * (1 + COST_TIE)]
+        ordered = ordered[len(run) :]
+        out.extend(sorted(run, key=lambda s: -_capacity(s)))  # stable: ties keep the cost order
+    return out
+
+
+def _capacity(sol: Any) -> float:
+    fr = sol.posture.friction
+    if fr is None:
+        return 0.0
+    return math.inf if fr.push_capacity is None else float(fr.push_capacity)  # None: no push slips it
 
 
 def _key(sol: Any) -> tuple[float, ...]:

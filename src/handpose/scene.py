@@ -10,6 +10,8 @@ A scene holds the same keys as ``handpose solve``'s flags::
     gravity = 9.81                 # [m/s^2]
     hand = "allegro_right"         # or "none"
     mu = 0.5                       # friction coefficient, or one per contact: [0.5, 0.5, 0.8]
+    push = 0.3                     # [Mg] pushes along the world axes to hold (friction model)
+    response = "stiffness"         # or "min_norm": how the forces answer a push
     method = "closed_form"         # or "numeric" (frictionless model only)
     title = "Box in an Allegro hand"
 """
@@ -57,6 +59,11 @@ class Scene:
             or None for the default (``inputs.DEFAULT_MARGIN``).
         min_normal: smallest normal force of every contact in the friction model [N], or
             None for the default (``inputs.DEFAULT_MIN_NORMAL_WEIGHTS`` object weights).
+        push: P [Mg]: friction grasps also hold pushes of P M g at the COM along the six
+            world axes, or None for the default (``inputs.DEFAULT_PUSH``); 0 turns them off.
+        response: how the forces answer a push: ``"stiffness"`` (weighted by the hand's
+            stiffness) or ``"min_norm"``, or None for the default
+            (:func:`handpose.inputs.default_response`: stiffness with a hand).
         torque_limits: with a hand and friction, keep the joint torques within the hand's
             limits in the posture search (on by default).
         method: ``"closed_form"`` or ``"numeric"`` (frictionless model).
@@ -74,6 +81,8 @@ class Scene:
     mu: float | tuple[float, ...] | None = None
     margin: float | None = None
     min_normal: float | None = None
+    push: float | None = None
+    response: str | None = None
     torque_limits: bool = DEFAULT_TORQUE_LIMITS
     method: str = DEFAULT_METHOD
     title: str | None = None
@@ -123,7 +132,7 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         candidate = p.parent / obj
         looks_like_path = "/" in obj or os.sep in obj or Path(obj).suffix != ""
         values["object"] = str(candidate) if looks_like_path else obj
-    for key in ("scale", "mass", "density", "gravity", "margin", "min_normal"):
+    for key in ("scale", "mass", "density", "gravity", "margin", "min_normal", "push"):
         if key in data:
             values[key] = _number(key, data[key])
     if "contacts" in data:
@@ -138,7 +147,7 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
                 f"scene key 'torque_limits' must be true or false, got {data['torque_limits']!r}"
             )
         values["torque_limits"] = data["torque_limits"]
-    for key in ("hand", "method", "title"):
+    for key in ("hand", "method", "title", "response"):
         if key in data:
             if not isinstance(data[key], str):
                 raise InputError(f"scene key '{key}' must be a string, got {data[key]!r}")
