@@ -236,6 +236,29 @@ def test_half_the_planning_margin_passes_solve_but_is_not_planned(egg_hand, fiel
     assert at_margin.margin_reason() is None and _kept(stand_in_solution(at_margin))
 
 
+@pytest.mark.parametrize("field", ["min_clearance", "finger_clearance", "error", "pad_angle"])
+def test_a_margin_reason_tells_its_number_from_its_limit(egg_hand, field):
+    """Just past a planning margin, the message's two numbers differ (not "0.12 mm, less than 0.12 mm")."""
+    import dataclasses
+    import re
+
+    from handpose.tolerances import tol
+
+    clear = tol.plan_clearance * egg_hand.tip_radius
+    if field in ("min_clearance", "finger_clearance"):
+        hand = dataclasses.replace(egg_hand, **{field: clear * (1 - 1e-5)})
+    else:
+        if field == "error":
+            limit = tol.ik_position - tol.plan_reach
+        else:
+            limit = egg_hand.model.spec.pad_cone - tol.plan_pad
+        tips = list(egg_hand.fingertips)
+        tips[1] = dataclasses.replace(tips[1], **{field: limit * (1 + 1e-5)})
+        hand = dataclasses.replace(egg_hand, fingertips=tuple(tips))
+    found, limit_text = re.findall(r"(\d[\d.e+-]*) (?:mm|deg)", hand.margin_reason())
+    assert found != limit_text, hand.margin_reason()
+
+
 def stand_in_solution(hand):
     """A stand-in solution carrying only what the plan's keep rule reads."""
     from types import SimpleNamespace
@@ -291,3 +314,20 @@ def test_the_clearance_is_measured_against_the_real_mesh():
     d_real = fcl.distance(real.bvh, probe, fcl.DistanceRequest(), fcl.DistanceResult())
     assert d_real == pytest.approx(0.015, abs=1e-4)
     assert fcl.collide(hull.convex, probe, fcl.CollisionRequest(), fcl.CollisionResult())
+
+
+def test_an_unreached_contact_names_its_error_beyond_the_limit():
+    """An error just over the limit prints with the digits that show it is over, and the limit."""
+    import re
+    from types import SimpleNamespace
+
+    from handpose.ik import _reason
+    from handpose.tolerances import tol
+
+    check = SimpleNamespace(errors=np.array([0.0, tol.ik_position * 1.0004, 0.0]))
+    text = _reason(SimpleNamespace(check=check, order=(2, 0, 1)))
+    stated = r"the index tip stays ([\d.]+) mm from contact 1, more than the ([\d.]+) mm allowed"
+    found = re.search(stated, text)
+    assert found, text
+    error, limit = float(found.group(1)), float(found.group(2))
+    assert error > limit == pytest.approx(tol.ik_position * 1000)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from handpose.inputs import DEFAULT_MARGIN, DEFAULT_PUSH
 from handpose.pipeline import solve
 from handpose.planner import hand_reach, plan
 from handpose.scene import Scene
@@ -52,13 +53,19 @@ def test_each_grasp_is_the_solve_of_its_own_contacts(which, request):
 
 @pytest.mark.parametrize("which", ["egg_plan", "box_plan"])
 def test_ranking_is_sorted_and_stages_shrink(which, request):
-    """Grasps come best first; each stage keeps at most what the one before kept."""
+    """Grasps come best first (within COST_TIE by capacity); no stage keeps more than the one before."""
+    from handpose.planner import COST_TIE, rank
+
     result = request.getfixturevalue(which)
     costs = [s.posture.cost for s in result.grasps]
-    assert costs == sorted(costs)
+    assert all(a <= b * (1 + COST_TIE) for a, b in zip(costs, costs[1:]))
+    assert [id(s) for s in rank(list(result.grasps))] == [id(s) for s in result.grasps]
     st = result.stages
     assert st["sampled"] == 200 >= st["feasible"] >= st["exact"] >= len(result.grasps)
-    assert st["reachable"] >= st["torque_ok"] >= len(result.grasps)
+    if which == "egg_plan":  # with a hand; without one nothing reaches or has torques: null
+        assert st["reachable"] >= st["torque_ok"] >= len(result.grasps)
+    else:
+        assert st["reachable"] is None and st["torque_ok"] is None
 
 
 def test_the_hand_realizes_every_grasp(egg_plan):
@@ -99,16 +106,18 @@ def test_the_json_has_the_plan_fields(tmp_path):
     )
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
-    assert doc["kind"] == "plan" and doc["schema_version"] == 2 and doc["realized"] is True
-    keys = {"hand", "mu", "margin", "min_normal", "top", "candidates", "seed", "surface"}
-    assert set(doc["settings"]) == keys
+    assert doc["kind"] == "plan" and doc["schema_version"] == 3 and doc["realized"] is True
+    assert set(doc["settings"]) == {
+        "hand", "mu", "margin", "min_normal", "push", "response", "top", "candidates", "seed", "surface"
+    }
     assert set(doc["stages"]) == {"sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"}
     assert [g["rank"] for g in doc["grasps"]] == [1, 2]
     solve_doc = json.loads(run_cli("solve", "--object", "egg", "--mu", "0.5", "--json", "-").stdout)
     for g in doc["grasps"]:
         assert set(g) >= {"contacts", "posture", "forces", "hand", "check"}
         assert set(g["posture"]) == set(solve_doc["posture"])
-        assert g["posture"]["margin"] == solve_doc["posture"]["margin"] == 2.0
+        assert g["posture"]["margin"] == solve_doc["posture"]["margin"] == DEFAULT_MARGIN
+        assert g["posture"]["push"] == solve_doc["posture"]["push"] == DEFAULT_PUSH
         assert len(g["forces"]) == 3 and g["hand"]["ok"] is True
     assert "rank" in r.stdout or doc["grasps"]
 
@@ -173,9 +182,10 @@ def test_the_hand_reach_comes_from_its_model():
 @pytest.mark.parametrize(
     "args, text",
     [
-        (["--top", "0"], "top must be at least 1"),
-        (["--candidates", "0"], "candidates must be at least 1"),
-        (["--seed", "-1"], "seed must be at least 0"),
+        (["--top", "0"], "top must be a whole number in [1, 1000]"),
+        (["--candidates", "0"], "candidates must be a whole number in [1, 100000]"),
+        (["--candidates", "10000000"], "candidates must be a whole number in [1, 100000]"),
+        (["--seed", "-1"], "seed must be a whole number in [0, "),
         (["--hand", "alegro"], "unknown hand 'alegro'"),
         (["--object", "/no/such/mesh.stl"], "mesh file not found"),
     ],
@@ -225,6 +235,10 @@ def domino_plan_json(tmp_path_factory):
     out = folder / "plan.json"
     args = ["plan", "--object", str(folder / "domino.stl"), "--hand", "allegro_right", "--top", "3"]
     args += ["--candidates", "240", "--json", str(out), "--quiet"] + (["--check"] if _has_sim() else [])
+    # planned as before pushes (S 2, a squeeze of M g = 0.0804 N, no pushes), asked for: at the
+    # default S 1.75 with 0.3 M g pushes, two of the domino's three grasps lose the thumb under
+    # one push in the check (the verdicts still reproduce; this test wants grasps that hold)
+    args += ["--margin", "2", "--min-normal", "0.0804", "--push", "0"]
     r = run_cli(*args, timeout=600)
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
@@ -243,6 +257,8 @@ def _resolve(doc: dict, points, check: bool):
         mu=st["mu"],
         margin=st["margin"],
         min_normal=st["min_normal"],
+        push=st["push"],
+        response=st["response"],
         contacts=np.asarray(points, dtype=float),
     )
     sol = solve(scene)
@@ -370,3 +386,111 @@ def test_rays_leave_the_object_through_touching_pieces_and_across_gaps():
     far, n = _Surface(ring).exit(start, inward, least=0.03)
     assert near[0, 0] == pytest.approx(-0.02, abs=1e-3)  # the wall's inner face
     assert far[0, 0] == pytest.approx(0.035, abs=1e-3) and n[0, 0] > 0.9  # the far outer wall
+
+
+def test_the_too_large_reason_names_the_objects_width_in_its_scaled_size(tmp_path):
+    """A 1 m cube at --scale 0.5 is 500 mm across where the thumb opposes the fingers, not 0.4 mm.
+
+    The smallest sampled width is a ray grazing an edge; the width the reason names is the
+    median over the sampled thumb positions, with how many of them fit.
+    """
+    import re
+
+    path = tmp_path / "cube.stl"
+    trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(path)
+    result = plan(Scene(object=str(path), scale=0.5, mass=1.0, hand="allegro_right"), candidates=60)
+    assert not result.grasps and "too large" in result.reason
+    width = float(re.search(r"it is ([\d.]+) mm across \(the median of \d+ sampled", result.reason).group(1))
+    assert 450 <= width <= 710  # face to face 500 mm, up to the diagonal of a face
+    assert re.search(r"\d+ of them fit\), and the fingers open to no more than [\d.]+ mm", result.reason)
+    assert "object 500 mm in size" in result.reason
+
+
+def test_the_screen_runs_in_chunks_with_the_answer_of_one_batch(monkeypatch, box_plan):
+    """Screened SCREEN_CHUNK candidates at a time (memory bounded by the chunk), the plan is unchanged."""
+    import handpose.friction as friction
+    import handpose.planner as planner
+    from handpose.report import plan_json
+
+    sizes = []
+    real = friction.least_costs
+
+    def spy(models, U):
+        sizes.append(len(models))
+        return real(models, U)
+
+    monkeypatch.setattr(planner, "SCREEN_CHUNK", 16)
+    monkeypatch.setattr(friction, "least_costs", spy)
+    chunked = plan(Scene(object="box"), top=4, candidates=200)
+    assert sizes and max(sizes) <= 16 and len(sizes) >= 200 // 16
+    assert plan_json(chunked) == plan_json(box_plan)
+    # a batch's interior-point steps are shared: screened costs agree to rounding, the verdicts exactly
+    np.testing.assert_allclose(chunked.screened[1], box_plan.screened[1], rtol=1e-9)
+    np.testing.assert_array_equal(chunked.screened[0], box_plan.screened[0])
+
+
+def test_without_a_hand_the_hand_stages_are_not_evaluated(box_plan, tmp_path):
+    """reachable and torque_ok are null without a hand (not the count returned), and not printed."""
+    from handpose.report import plan_dict, plan_summary
+
+    doc = plan_dict(box_plan)
+    assert doc["stages"]["reachable"] is None and doc["stages"]["torque_ok"] is None
+    assert "reachable" not in plan_summary(box_plan) and "torque ok" not in plan_summary(box_plan)
+
+
+def test_a_frictionless_plan_says_what_it_sampled_and_why_fewer(tmp_path):
+    """mu 0: 280 of 400 sampled, the note says the rest refine around grasps that hold and none did.
+
+    The reason states what was measured (candidates, screened postures, mu, squeeze: a margin
+    changes nothing at mu 0, so it is not named, as in a solve's reason) and gives no advice
+    to the frictionless question.
+    """
+    squeeze = ["--margin", "2", "--min-normal", "2.943"]  # asked for: the reason names them
+    r = run_cli("plan", "--object", "box", "--mu", "0", *squeeze, "--json", "-")
+    assert r.returncode == 3, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["settings"]["candidates"] == 400 and doc["stages"]["sampled"] == 280
+    assert doc["notes"] == [
+        "120 of the 400 candidates were not sampled: the rest refine around the best grasps, and no "
+        "candidate holds the object at any screened posture"
+    ]
+    assert "none of the 280 candidate contact sets holds the object at any of the 64 screened postures " \
+        "with mu 0 and squeeze 2.943 N: frictionless contacts push only along their normals" in doc["reason"]
+    assert "larger mu" not in doc["reason"] and "frictionless contacts push only" in doc["reason"]
+    text = run_cli("plan", "--object", "box", "--mu", "0", *squeeze).stdout
+    assert "sampled 280 of 400 asked for" in text and "note      120 of the 400" in text
+
+
+def test_with_a_hand_fewer_samples_are_explained(tmp_path):
+    """Asked for 1000 with a hand and sampled fewer: the plan says how many and why."""
+    path = tmp_path / "cube.stl"
+    trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(path)
+    result = plan(Scene(object=str(path), scale=0.5, mass=1.0, hand="allegro_right"))
+    assert result.settings["candidates"] == 1000 and result.stages["sampled"] < 1000
+    (note,) = result.notes
+    assert note.startswith(f"{1000 - result.stages['sampled']} of the 1000 candidates were not sampled: ")
+    assert "fingers' span" in note and "were not drawn" in note  # the first samples: too few fit
+    assert "the rest refine around the best grasps, and the hand 'allegro_right' holds none" in note
+
+
+def test_a_plan_with_no_grasp_says_that_it_wrote_no_page(tmp_path):
+    """Exit 3 with --html: a warning says the page was not written (there is no grasp to show)."""
+    page = tmp_path / "p.html"
+    r = run_cli("plan", "--object", "box", "--mu", "0", "--html", str(page))
+    assert r.returncode == 3 and not page.exists()
+    assert f"warning: no page written to '{page}': the plan holds no grasp to show" in r.stderr
+
+
+def test_the_sampler_casts_rays_in_blocks_with_the_answer_of_one(monkeypatch):
+    """Ray exits in blocks of EXIT_BLOCK ray-facet pairs (memory bounded) equal the one-block answer."""
+    import handpose.planner as planner
+    from handpose.objects import load_object
+
+    surface = planner._Surface(load_object("egg"))
+    rng = np.random.default_rng(3)
+    p, n = surface.sample(rng, 500)
+    whole = surface.exit(p, -n)
+    monkeypatch.setattr(planner, "EXIT_BLOCK", 7 * len(surface.normals))  # 7 rays a block
+    blocked = surface.exit(p, -n)
+    np.testing.assert_allclose(blocked[0], whole[0], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(blocked[1], whole[1])

@@ -47,6 +47,7 @@ def _join_signed_values(argv: list[str]) -> list[str]:
 
 
 def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
+    from . import inputs as d  # the defaults and ranges, stated once
     p.add_argument("scene", nargs="?", metavar="SCENE.toml", help="scene file (flags override it)")
     p.add_argument("--object", metavar="PATH|NAME", help="mesh file, object TOML or shipped name")
     p.add_argument("--scale", type=float, metavar="S", help="mesh units -> metres (0.001 for mm)")
@@ -56,7 +57,7 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
         "--density",
         type=float,
         metavar="KG_M3",
-        help="uniform density [kg/m^3] (default 1000 when no mass is known)",
+        help=f"uniform density [kg/m^3] (default {d.DEFAULT_DENSITY:g} when no mass is known)",
     )
     if contacts:
         p.add_argument(
@@ -72,9 +73,12 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
         p.add_argument(
             "--method",
             choices=("closed_form", "numeric"),
-            help="frictionless optimum: the theorem (default) or a numeric search",
+            help="frictionless optimum: the theorem (closed_form) or a numeric search "
+            f"(default {d.DEFAULT_METHOD})",
         )
-    p.add_argument("--gravity", type=float, metavar="G", help="gravity [m/s^2] (default 9.81)")
+    p.add_argument(
+        "--gravity", type=float, metavar="G", help=f"gravity [m/s^2] (default {d.DEFAULT_GRAVITY:g})"
+    )
     p.add_argument(
         "--mu",
         metavar="MU[,MU,...]",
@@ -85,13 +89,29 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
         "--margin",
         type=float,
         metavar="S",
-        help="friction safety factor S >= 1: every contact keeps |f_t| <= mu f_n / S (with --mu)",
+        help=f"friction safety factor S in [{d.MARGIN[0]:g}, {d.MARGIN[1]:g}]: every contact keeps "
+        f"|f_t| <= mu f_n / S (with --mu; default {d.DEFAULT_MARGIN:g})",
     )
     p.add_argument(
         "--min-normal",
         type=float,
         metavar="FN",
-        help="every contact pushes at least FN newtons: a squeeze (with --mu)",
+        help=f"every contact pushes at least FN newtons: a squeeze (with --mu; default "
+        f"{d.DEFAULT_MIN_NORMAL_WEIGHTS:g} M g, at most {d.MIN_NORMAL_WEIGHTS[1]:g} M g)",
+    )
+    p.add_argument(
+        "--push",
+        type=float,
+        metavar="P",
+        help=f"the forces also hold pushes of P M g at the COM along the six world axes (with --mu; "
+        f"default {d.DEFAULT_PUSH:g}, 0: none, at most {d.PUSH[1]:g})",
+    )
+    p.add_argument(
+        "--response",
+        choices=d.RESPONSES,
+        help="how the forces answer a push: weighted by the hand's stiffness (default "
+        f"{d.DEFAULT_RESPONSE_HAND} with --hand) or the minimum-norm change (default "
+        f"{d.DEFAULT_RESPONSE_POINTS} without)",
     )
     p.add_argument(
         "--torque-limits",
@@ -103,18 +123,21 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
     p.add_argument(
         "--hand",
         metavar="NAME|none",
-        help="hand to realize the grasp, e.g. allegro_right (default none; see 'handpose hands')",
+        help=f"hand to realize the grasp, e.g. allegro_right (default {d.DEFAULT_HAND}; see "
+        "'handpose hands')",
     )
     p.add_argument("--title", help="a name for the scene")
     _add_surface(p)
 
 
 def _add_surface(p: argparse.ArgumentParser) -> None:
+    from . import inputs as d
+
     p.add_argument(
         "--surface",
-        choices=("mesh", "hull"),
-        help="what the fingers touch: the object's real surface (default) or its convex hull "
-        "(the paper's model, exact for convex objects)",
+        choices=d.SURFACES,
+        help=f"what the fingers touch: the object's real surface (mesh) or its convex hull "
+        f"(hull, the paper's model, exact for convex objects; default {d.DEFAULT_SURFACE})",
     )
 
 
@@ -134,6 +157,7 @@ def _add_outputs(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     """Return the CLI's argument parser."""
     from . import __version__
+    from . import inputs as d
 
     parser = _Parser(
         prog="handpose",
@@ -170,15 +194,20 @@ def build_parser() -> argparse.ArgumentParser:
         "hand can hold; the best first.",
     )
     _add_inputs(planner, contacts=False)
-    planner.add_argument("--top", type=int, default=None, metavar="K", help="grasps to return (default 5)")
+    planner.add_argument(
+        "--top", type=int, default=None, metavar="K", help=f"grasps to return (default {d.DEFAULT_TOP})"
+    )
     planner.add_argument(
         "--candidates",
         type=int,
         default=None,
         metavar="N",
-        help="contact sets to sample (default 400, 1000 with a hand)",
+        help=f"contact sets to sample, at most {d.CANDIDATES[1]} (default {d.DEFAULT_CANDIDATES}, "
+        f"{d.HAND_CANDIDATES} with a hand)",
     )
-    planner.add_argument("--seed", type=int, default=0, metavar="N", help="the sampler's seed (default 0)")
+    planner.add_argument(
+        "--seed", type=int, default=None, metavar="N", help=f"the sampler's seed (default {d.DEFAULT_SEED})"
+    )
     planner.add_argument(
         "--check", action="store_true", help="simulate the top grasps in MuJoCo; drop those that fall"
     )
@@ -201,16 +230,55 @@ def build_parser() -> argparse.ArgumentParser:
     batch_mass = batch.add_mutually_exclusive_group()
     batch_mass.add_argument("--mass", type=float, metavar="KG", help="every object's mass [kg]")
     batch_mass.add_argument("--density", type=float, metavar="KG_M3", help="every object's density [kg/m^3]")
-    batch.add_argument("--hand", metavar="NAME|none", help="hand to realize the grasps (default none)")
-    batch.add_argument("--mu", metavar="MU", help="friction coefficient (default 0.5)")
-    batch.add_argument("--margin", type=float, metavar="S", help="friction safety factor (default 2)")
-    batch.add_argument("--min-normal", type=float, metavar="FN", help="squeeze [N] (default M g)")
-    batch.add_argument("--gravity", type=float, metavar="G", help="gravity [m/s^2] (default 9.81)")
-    batch.add_argument("--top", type=int, default=None, metavar="K", help="grasps per object (default 5)")
     batch.add_argument(
-        "--candidates", type=int, default=None, metavar="N", help="contact sets per object (default 400)"
+        "--hand", metavar="NAME|none", help=f"hand to realize the grasps (default {d.DEFAULT_HAND})"
     )
-    batch.add_argument("--seed", type=int, default=0, metavar="N", help="the run's seed (default 0)")
+    batch.add_argument("--mu", metavar="MU", help=f"friction coefficient (default {d.DEFAULT_MU:g})")
+    batch.add_argument(
+        "--margin", type=float, metavar="S", help=f"friction safety factor (default {d.DEFAULT_MARGIN:g})"
+    )
+    batch.add_argument(
+        "--min-normal",
+        type=float,
+        metavar="FN",
+        help=f"squeeze [N] (default {d.DEFAULT_MIN_NORMAL_WEIGHTS:g} M g)",
+    )
+    batch.add_argument(
+        "--push", type=float, metavar="P", help=f"pushes to hold [Mg] (default {d.DEFAULT_PUSH:g})"
+    )
+    batch.add_argument(
+        "--response",
+        choices=d.RESPONSES,
+        help=f"response to a push (default {d.DEFAULT_RESPONSE_HAND} with a hand, "
+        f"{d.DEFAULT_RESPONSE_POINTS} without)",
+    )
+    batch.add_argument(
+        "--gravity", type=float, metavar="G", help=f"gravity [m/s^2] (default {d.DEFAULT_GRAVITY:g})"
+    )
+    batch.add_argument(
+        "--torque-limits",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="with a hand: keep the joint torques within the hand's limits (default "
+        f"{'on' if d.DEFAULT_TORQUE_LIMITS else 'off'})",
+    )
+    batch.add_argument(
+        "--top", type=int, default=None, metavar="K", help=f"grasps per object (default {d.DEFAULT_TOP})"
+    )
+    batch.add_argument(
+        "--candidates",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"contact sets per object (default {d.DEFAULT_CANDIDATES}, {d.HAND_CANDIDATES} with a hand)",
+    )
+    batch.add_argument(
+        "--seed",
+        type=int,
+        default=d.DEFAULT_SEED,
+        metavar="N",
+        help=f"the run's seed (default {d.DEFAULT_SEED})",
+    )
     batch.add_argument("--check", action="store_true", help="simulate each object's grasps in MuJoCo")
     _add_surface(batch)
     batch.add_argument(
@@ -218,16 +286,22 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="local worker processes (default: one per core; 0: serial, in this process)",
+        help="local worker processes (default: one per core; 0: one object after the other, without Dask)",
     )
     batch.add_argument(
         "--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786"
     )
     again = batch.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true", help="skip objects already done (the default)")
-    again.add_argument("--force", action="store_true", help="recompute every object")
+    again.add_argument(
+        "--force", action="store_true", help="replan every object (also under settings other than OUT's)"
+    )
     batch.add_argument(
-        "--timeout", type=float, default=None, metavar="SECONDS", help="per object (default 600)"
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help=f"per object (default {d.DEFAULT_TIMEOUT:g})",
     )
     batch.add_argument("--quiet", action="store_true", help="print no progress and summary")
 
@@ -263,6 +337,8 @@ def _scene_from_args(args: argparse.Namespace) -> Any:
         mu=mu,
         margin=args.margin,
         min_normal=args.min_normal,
+        push=args.push,
+        response=args.response,
         torque_limits=args.torque_limits,
         hand=args.hand,
         title=args.title,
@@ -283,8 +359,19 @@ def _check_outputs(args: argparse.Namespace) -> None:
         )
     if args.plot == "-":
         raise InputError("--plot needs a file name: its extension gives the format")
+    _require_outputs(args)
     for path, what in ((args.json, "the JSON"), (args.html, "the page"), (args.plot, "the plot")):
         _check_output(path, what)
+
+
+def _require_outputs(args: argparse.Namespace) -> None:
+    """Fail before solving when an output's optional module is missing (one line, exit 2)."""
+    from ._util import require_module
+
+    if getattr(args, "plot", None):
+        require_module("matplotlib", "--plot", "plot")
+    if getattr(args, "html", None):
+        require_module("meshcat", "--html", None)
 
 
 def _check_output(path: str | None, what: str) -> None:
@@ -321,7 +408,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     from ._io import write_atomic
-    from .planner import DEFAULT_TOP, plan
+    from .planner import plan
     from .report import plan_json, plan_summary
 
     args.plot = None
@@ -331,7 +418,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     progress = _progress_bar() if sys.stderr.isatty() and not args.quiet else None
     result = plan(
         _scene_from_args(args),
-        top=DEFAULT_TOP if args.top is None else args.top,
+        top=args.top,  # None: the plan's defaults (inputs.py), as the Python API
         candidates=args.candidates,
         seed=args.seed,
         check=args.check,
@@ -349,6 +436,12 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         else:
             export_plan_html(result, args.html)
             extra.append(f"page      {args.html} (top {len(result.grasps)} grasps)")
+    elif args.html:  # a page of no grasp shows nothing: say so rather than leave the user guessing
+        where = "stdout" if args.html == "-" else f"'{args.html}'"
+        from .exceptions import HandposeWarning
+
+        text = f"no page written to {where}: the plan holds no grasp to show"
+        warnings.warn(text, HandposeWarning, stacklevel=1)
     return _finish(args, lambda: plan_json(result), lambda: plan_summary(result), extra, result)
 
 
@@ -377,37 +470,32 @@ def _progress_bar() -> Any:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    from .batch import DEFAULT_TIMEOUT, Settings, progress_bar, read_input, run_batch
+    from .batch import DEFAULT_TIMEOUT, Settings, check_out, progress_bar, read_input, run_batch
     from .exceptions import InputError
-    from .inputs import DEFAULT_GRAVITY, check_gravity, parse_mu, positive
-    from .pipeline import _hand_spec
-    from .planner import DEFAULT_TOP, _check_counts, default_candidates
+    from .inputs import DEFAULT_GRAVITY, DEFAULT_SURFACE, DEFAULT_TOP, DEFAULT_TORQUE_LIMITS, parse_mu
 
-    top, candidates, seed = _check_counts(
-        DEFAULT_TOP if args.top is None else args.top,
-        default_candidates(args.hand) if args.candidates is None else args.candidates,
-        args.seed,
-    )
+    # every run-wide value is checked before any work (a bad one in a CSV row is its row's error)
     if args.workers is not None and args.workers < 0:
         raise InputError(f"--workers must be 0 or more, got {args.workers}")
-    if args.check:
-        _require_sim()
-    _hand_spec(args.hand)
-    _check_output(args.out, "the table")
     settings = Settings(
         hand=args.hand or "none",
         mu=None if args.mu is None else parse_mu(args.mu),
         margin=args.margin,
         min_normal=args.min_normal,
-        top=top,
-        candidates=candidates,
-        seed=seed,
+        push=args.push,
+        response=args.response,
+        torque_limits=DEFAULT_TORQUE_LIMITS if args.torque_limits is None else args.torque_limits,
+        gravity=DEFAULT_GRAVITY if args.gravity is None else args.gravity,
+        top=DEFAULT_TOP if args.top is None else args.top,
+        candidates=args.candidates,
+        seed=args.seed,
         check=args.check,
-        gravity=DEFAULT_GRAVITY if args.gravity is None else check_gravity(args.gravity),
-        timeout=DEFAULT_TIMEOUT if args.timeout is None else positive("--timeout", args.timeout, "s"),
-        surface=args.surface or "mesh",
-    )
-    jobs = read_input(args.input, scale=args.scale, mass=args.mass, density=args.density, seed=seed)
+        surface=DEFAULT_SURFACE if args.surface is None else args.surface,
+        timeout=DEFAULT_TIMEOUT if args.timeout is None else args.timeout,
+    ).checked()
+    _check_output(args.out, "the table")
+    jobs = read_input(args.input, scale=args.scale, mass=args.mass, density=args.density)
+    check_out(args.out, jobs, args.input)
     show = not args.quiet
 
     def announce(link: str) -> None:
@@ -487,9 +575,12 @@ def _finish(
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
+    from ._util import require_module
     from .pipeline import solve
     from .report import summary
     from .viewer import serve
+
+    require_module("meshcat", "handpose view", None)
 
     sol = solve(_scene_from_args(args))
     sys.stdout.write(summary(sol))

@@ -45,14 +45,22 @@ from typing import Any
 
 import numpy as np
 
+from ._util import FRICTIONLESS_NOTE, frictionless, mu_text
 from .exceptions import InputError
+from .inputs import (
+    DEFAULT_CANDIDATES,
+    DEFAULT_MU,
+    DEFAULT_SEED,
+    DEFAULT_TOP,
+    check_plan_counts,
+    default_candidates,
+)
 from .objects import RigidObject
 from .scene import Scene
+from .tolerances import tol
 
-DEFAULT_TOP = 5
-DEFAULT_CANDIDATES = 400  # without a hand; with one (IK is the costly test), HAND_CANDIDATES
-HAND_CANDIDATES = 1000
-DEFAULT_MU = 0.5  # the plan ranks by the friction optimum: a coefficient is needed
+# its API, and three names re-exported from inputs.py
+__all__ = ["DEFAULT_CANDIDATES", "DEFAULT_TOP", "Plan", "Reach", "default_candidates", "hand_reach", "plan"]
 COARSE_DIRECTIONS = 64  # postures of the screen
 RANDOM_SHARE = 0.3  # fully random triples among the first samples ...
 CLUSTER_SHARE = 0.2  # ... three fingers on one side (resting on them) ...; the rest oppose
@@ -71,6 +79,11 @@ PROGRESS_EVERY = 0.25  # [s] between progress reports
 EXIT_TIE = 1e-6  # [object sizes] ray crossings this close count as one (touching pieces)
 PATCH = 0.25  # [tip radii] on the real surface, a pad rests on the surface this far around its contact ...
 PATCH_ANGLE = math.radians(35.0)  # ... whose normals are within this of the contact's (not a rim or an edge)
+COST_TIE = 1e-3  # grasps whose costs are within this share of each other: the larger push capacity first
+# candidates per batched screen: memory is bounded by it, not by the candidate count (the
+# default counts fit in one chunk, as one batch)
+SCREEN_CHUNK = 1024
+EXIT_BLOCK = 1 << 21  # ray-facet pairs per block of the sampler's ray casting (16 MB per array)
 
 
 @dataclass(frozen=True)
@@ -149,26 +162,30 @@ class Plan:
     Attributes:
         scene: the request (its contacts are not used).
         object: the object.
-        settings: hand, mu, margin, min_normal, top, candidates, seed (as used).
+        settings: hand, mu, margin, min_normal, top, candidates (asked for), seed (as used).
         stages: how many candidates each stage kept: ``sampled``, ``feasible`` (hold at
             some screened posture), ``exact`` (optimized exactly), ``reachable`` (a valid
             hand configuration), ``torque_ok`` (within the torque limits), ``checked`` and
-            ``held`` (the physics check).
+            ``held`` (the physics check). ``reachable`` and ``torque_ok`` are None without a
+            hand: nothing was evaluated.
         grasps: the kept grasps, best (least cost) first, each a complete solution.
         reason: why no grasp survived, or None.
         timings: seconds per stage.
         screened: every screened contact set (n, 3, 3) (on the touched surface) with its screened
             cost (n,) [N^2] (inf: holds at no screened posture), for benchmarks and tools.
+        notes: what the plan did otherwise than asked, in words (fewer candidates sampled
+            than asked for, and why).
     """
 
     scene: Scene
     object: RigidObject
     settings: dict[str, Any]
-    stages: dict[str, int]
+    stages: dict[str, int | None]
     grasps: tuple[Any, ...]
     reason: str | None = None
     timings: dict[str, float] = field(default_factory=dict, compare=False)
     screened: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
+    notes: tuple[str, ...] = ()
 
     @property
     def realized(self) -> bool:
@@ -176,7 +193,7 @@ class Plan:
         return bool(self.grasps)
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON document (schema 2, ``kind: "plan"``; see the README)."""
+        """The JSON document (schema 3, ``kind: "plan"``; see the README)."""
         from .report import plan_dict
 
         return plan_dict(self)
@@ -222,16 +239,23 @@ class _Surface:
         On the real mesh the ray leaves the object where it leaves the material it started
         in (not the hull); of the places it leaves the object (across a hole or a gap it
         enters and leaves again) the first at least ``least`` [m] away, else the farthest.
-        A ray that never leaves (an open mesh) gives NaN.
+        A ray that never leaves (an open mesh) gives NaN. On the hull, rays go in blocks of
+        at most ``EXIT_BLOCK`` ray-facet pairs: memory is bounded by it, not by the number
+        of rays (each ray's answer does not depend on the block).
         """
         if not self.on_hull:
             return self._exit_mesh(p, d, least)
-        rate = d @ self.normals.T  # (k, F)
-        room = self.offsets[None] - p @ self.normals.T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(rate > 1e-12, room / rate, np.inf)
-        j = np.argmin(t, axis=1)
-        tj = t[np.arange(len(p)), j]
+        rows = max(1, EXIT_BLOCK // len(self.normals))
+        j = np.empty(len(p), dtype=np.int64)
+        tj = np.empty(len(p))
+        for start in range(0, len(p), rows):
+            block = slice(start, start + rows)
+            rate = d[block] @ self.normals.T  # (rows, F)
+            room = self.offsets[None] - p[block] @ self.normals.T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.where(rate > tol.ray_exit, room / rate, np.inf)
+            j[block] = np.argmin(t, axis=1)
+            tj[block] = t[np.arange(len(t)), j[block]]
         return p + tj[:, None] * d, self.normals[j]
 
 
@@ -295,7 +319,7 @@ class _Sampled:
     points: list[np.ndarray] = field(default_factory=list)
     too_small: int = 0
     too_large: int = 0
-    widths: list[float] = field(default_factory=list)
+    widths: list[np.ndarray] = field(default_factory=list)  # of every opposed sample [m]
 
 
 def _opposed(
@@ -318,10 +342,10 @@ def _opposed(
     else:
         spacing = rng.uniform(*POINT_SPACING, size=k) * size
     t = _tangent(np.where(np.isfinite(nq), nq, n), rng)
+    out.widths.append(width[np.isfinite(width)])
     for i in range(k):
         if not math.isfinite(width[i]):  # the ray left through a hole of an open mesh
             continue
-        out.widths.append(float(width[i]))
         if width[i] < lo:
             out.too_small += 1
             continue
@@ -365,43 +389,30 @@ def _local(best: list[np.ndarray], k: int, rng: np.random.Generator, step: float
 
 
 def _size_reason(obj: RigidObject, reach: Reach, sampled: _Sampled, hand: str) -> str:
-    """Why no sampled contact set fits the hand, naming the sizes."""
+    """Why no sampled contact set fits the hand, naming the sizes measured."""
     lo, hi = reach.width
-    widths = np.array(sampled.widths) if sampled.widths else np.array([obj.size])
+    widths = np.concatenate(sampled.widths) if sampled.widths else np.array([obj.size])
+    fit = int(np.count_nonzero((widths >= lo) & (widths <= hi)))
+    measured = (
+        f"where the thumb would oppose the fingers it is {np.median(widths) * 1000:.3g} mm across "
+        f"(the median of {len(widths)} sampled thumb positions; {fit} of them fit)"
+    )
     if sampled.too_small >= sampled.too_large:
         return (
-            f"the object is too small for hand '{hand}': {np.max(widths) * 1000:.3g} mm across at most where "
-            f"the thumb opposes the fingers, and they close to no less than {lo * 1000:.3g} mm between "
-            f"the pads (object {obj.size * 1000:.3g} mm in size)"
+            f"the object is too small for hand '{hand}': {measured}, and the fingers close to no less than "
+            f"{lo * 1000:.3g} mm between the pads (object {obj.size * 1000:.3g} mm in size)"
         )
     return (
-        f"the object is too large for hand '{hand}': {np.min(widths) * 1000:.3g} mm across at least where "
-        f"the thumb opposes the fingers, and they open to no more than {hi * 1000:.3g} mm between the "
-        f"pads (object {obj.size * 1000:.3g} mm in size)"
+        f"the object is too large for hand '{hand}': {measured}, and the fingers open to no more than "
+        f"{hi * 1000:.3g} mm between the pads (object {obj.size * 1000:.3g} mm in size)"
     )
-
-
-def default_candidates(hand: Any) -> int:
-    """The default candidate count: more with a hand, whose IK decides what is kept."""
-    return DEFAULT_CANDIDATES if hand in (None, "none") else HAND_CANDIDATES
-
-
-def _check_counts(top: Any, candidates: Any, seed: Any) -> tuple[int, int, int]:
-    def whole(name: str, value: Any, lo: int) -> int:
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise InputError(f"{name} must be a whole number, got {value!r}")
-        if value < lo:
-            raise InputError(f"{name} must be at least {lo}, got {value}")
-        return int(value)
-
-    return whole("top", top, 1), whole("candidates", candidates, 1), whole("seed", seed, 0)
 
 
 def plan(
     scene: Scene,
-    top: int = DEFAULT_TOP,
+    top: int | None = None,
     candidates: int | None = None,
-    seed: int = 0,
+    seed: int | None = None,
     *,
     check: bool = False,
     progress: Callable[[str, int, int], None] | None = None,
@@ -409,12 +420,12 @@ def plan(
     """Find the best grasps of the scene's object: contacts, posture and hand configuration.
 
     Args:
-        scene: the object, hand, friction (mu, default 0.5), margins and gravity; its
-            contacts and posture are not used.
-        top: how many grasps to return at most.
-        candidates: contact sets to sample (the local refinement's included); default
-            ``DEFAULT_CANDIDATES``, or ``HAND_CANDIDATES`` with a hand.
-        seed: the sampler's seed (same seed, same plan).
+        scene: the object, hand, friction (mu, default ``inputs.DEFAULT_MU``), margins and
+            gravity; its contacts and posture are not used.
+        top: how many grasps to return at most (None: ``inputs.DEFAULT_TOP``).
+        candidates: contact sets to sample (the local refinement's included); None:
+            ``inputs.default_candidates(hand)``.
+        seed: the sampler's seed (same seed, same plan); None: ``inputs.DEFAULT_SEED``.
         check: simulate each returned grasp in MuJoCo and drop those that do not hold.
         progress: called as ``progress(stage, done, total)`` while it runs.
 
@@ -429,11 +440,13 @@ def plan(
     from .grasp import build_grasp
     from .objects import load_object
     from .pipeline import check as run_check
-    from .pipeline import POINT_FINGER_RADIUS, check_scene, planning_margins, solve_object
+    from .pipeline import POINT_FINGER_RADIUS, check_scene, planning_margins, planning_response, solve_object
 
-    if candidates is None:
-        candidates = default_candidates(scene.hand)
-    top, candidates, seed = _check_counts(top, candidates, seed)
+    top, candidates, seed = check_plan_counts(
+        DEFAULT_TOP if top is None else top,
+        default_candidates(scene.hand) if candidates is None else candidates,
+        DEFAULT_SEED if seed is None else seed,
+    )
     if scene.object is None:
         raise InputError("no object given: pass --object NAME|PATH or set 'object' in the scene")
     scene = dataclasses.replace(
@@ -447,19 +460,26 @@ def plan(
     )
     timings["load"] = time.perf_counter() - t0
     g = float(scene.gravity)
-    margin, min_normal = planning_margins(scene, obj.mass * g)
+    margin, min_normal, push = planning_margins(scene, obj.mass * g)
     hand = None if scene.hand in (None, "none") else scene.hand
     settings = {
         "hand": "none" if hand is None else str(scene.hand),
         "mu": scene.mu,
         "margin": margin,
         "min_normal": min_normal,
+        "push": push,
+        "response": planning_response(scene),
         "top": top,
         "candidates": candidates,
         "seed": seed,
         "surface": obj.surface,
     }
-    stages = dict.fromkeys(("sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"), 0)
+    stages: dict[str, int | None] = dict.fromkeys(
+        ("sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"), 0
+    )
+    counts: dict[str, int] = dict.fromkeys(("sampled", "exact", "checked", "held"), 0)
+    notes: list[str] = []
+    shortfall: list[str] = []  # why fewer candidates than asked for were sampled
     reporter = _Progress(progress)
     rng = np.random.default_rng(seed)
     surface = _Surface(obj)
@@ -483,30 +503,49 @@ def plan(
         attempts += 1
     points = sampled.points[:first]
     timings["sample"] = time.perf_counter() - t
+    if len(points) < first and reach is not None:
+        shortfall.append(
+            f"the fingers' span ({reach.width[0] * 1000:.3g} to {reach.width[1] * 1000:.3g} mm) fits too few "
+            f"of the thumb positions tried ({sampled.too_small} too narrow, {sampled.too_large} too wide), so "
+            f"{first - len(points)} of the first {first} were not drawn"
+        )
     if not points:
         reason = _size_reason(obj, reach, sampled, settings["hand"]) if reach is not None else "no candidate"
-        return Plan(scene, obj, settings, stages, (), reason, timings)
+        if hand is None:
+            stages["reachable"] = stages["torque_ok"] = None
+        notes.append(f"none of the {candidates} candidates was sampled: " + "; ".join(shortfall or [reason]))
+        return Plan(scene, obj, settings, stages, (), reason, timings, notes=tuple(notes))
 
     # 2. screen (and 3. refine around the best)
     t = time.perf_counter()
     U = fibonacci_sphere(COARSE_DIRECTIONS)
-    pool: list[Any] = []  # (screened cost, order, grasp, friction model)
+    pool: list[Any] = []  # (screened cost, order, sampled points (3, 3), contacts on the hull (3, 3))
 
     def screen(batch: list[np.ndarray]) -> None:
-        models, grasps = [], []
-        for p in batch:
-            grasp = _grasp(obj, p, build_grasp, fits)
-            if grasp is None:
+        """Screen in chunks: a chunk's grasps and models are dropped once its costs are known."""
+        for start in range(0, len(batch), SCREEN_CHUNK):
+            chunk = batch[start : start + SCREEN_CHUNK]
+            models, kept = [], []
+            for p in chunk:
+                grasp = _grasp(obj, p, build_grasp, fits)
+                if grasp is None:
+                    continue
+                kept.append((p, np.asarray(grasp.contacts.positions)))
+                models.append(
+                    FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal, push=push)
+                )
+                reporter("screen", len(pool) + len(models), candidates)
+            counts["sampled"] += len(chunk)
+            if not models:
                 continue
-            grasps.append(grasp)
-            models.append(FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal))
-            reporter("screen", len(pool) + len(grasps), candidates)
-        stages["sampled"] += len(batch)
-        if not models:
-            return
-        costs, _ = least_costs(models, U)
-        for cost, grasp, model in zip(costs, grasps, models):
-            pool.append((float(cost), len(pool), grasp, model))
+            costs, _ = least_costs(models, U)
+            for cost, (p, positions) in zip(costs, kept):
+                pool.append((float(cost), len(pool), p, positions))
+
+    def model_of(k: int) -> Any:
+        """The friction model of pool entry k, built again (the same input gives the same model)."""
+        grasp = _grasp(obj, pool[k][2], build_grasp, fits)
+        return FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal, push=push)
 
     exact: list[tuple[float, int]] = []  # (exact cost, index into pool)
     state = {"best": math.inf, "t_exact": 0.0}
@@ -515,7 +554,7 @@ def plan(
 
     def realize(k: int) -> Any:
         if k not in solved:
-            positions = np.array(pool[k][2].contacts.positions)
+            positions = np.array(pool[k][3])
             solved[k] = solve_object(obj, dataclasses.replace(scene, contacts=positions))
         return solved[k]
 
@@ -526,10 +565,10 @@ def plan(
             if cost > EXACT_WITHIN * state["best"] or budget <= 0:
                 break
             budget -= 1
-            stages["exact"] += 1
-            reporter("exact", stages["exact"], first_budget)
+            counts["exact"] += 1
+            reporter("exact", counts["exact"], first_budget)
             if hand is None:
-                found = optimize_posture(pool[k][3])
+                found = optimize_posture(model_of(k))
                 value = float(found.cost) if found.feasible else math.inf
             else:  # with a hand what counts is what it holds: the whole pipeline, IK included
                 sol = realize(k)
@@ -544,7 +583,7 @@ def plan(
         out = []
         for _, k in sorted(exact)[: 2 * LOCAL_SEEDS]:
             if hand is None or _kept(realize(k)):
-                out.append(np.asarray(pool[k][2].contacts.positions))
+                out.append(np.asarray(pool[k][3]))
             if len(out) == LOCAL_SEEDS:
                 break
         return out
@@ -559,12 +598,27 @@ def plan(
             (candidates - len(points)) % len(rounds)
         )
         best = seeds()
+        if not best and per_round > 0:
+            why = (
+                "no candidate holds the object at any screened posture"
+                if not any(math.isfinite(c[0]) for c in pool)
+                else f"the hand '{hand}' holds none of the {counts['exact']} optimized exactly"
+                if hand is not None
+                else f"none of the {counts['exact']} optimized exactly holds"
+            )
+            shortfall.append(f"the rest refine around the best grasps, and {why}")
         if not best or per_round <= 0:
             break
         first_new = len(pool)
         screen(_local(best, per_round, rng, step * obj.size))
         optimize(first_new, max(MIN_EXACT // 4, int(LOCAL_EXACT * candidates)))
     stages["feasible"] = sum(1 for c, _, _, _ in pool if math.isfinite(c))
+    stages["sampled"], stages["exact"] = counts["sampled"], counts["exact"]
+    if counts["sampled"] < candidates:
+        notes.append(
+            f"{candidates - counts['sampled']} of the {candidates} candidates were not sampled: "
+            + "; ".join(shortfall or ["the sampler found no more"])
+        )
     exact.sort()
     timings["exact"] = state["t_exact"]
     timings["screen"] = time.perf_counter() - t - state["t_exact"]
@@ -580,8 +634,8 @@ def plan(
         if _kept(sol):
             grasps.append(sol)
     timings["realize"] = time.perf_counter() - t
-    if hand is None:
-        stages["reachable"] = stages["torque_ok"] = len(grasps)
+    if hand is None:  # nothing reaches or has torques: not evaluated
+        stages["reachable"] = stages["torque_ok"] = None
     else:  # every candidate the pipeline solved with the hand (valid with the planning margins)
         hands = [sol.hand for sol in solved.values() if sol.hand is not None]
         stages["reachable"] = sum(h.margin_reason() is None for h in hands)
@@ -598,26 +652,27 @@ def plan(
         for i, sol in enumerate(grasps):
             done = run_check(sol)
             reporter("check", i + 1, len(grasps))
-            stages["checked"] += 1
+            counts["checked"] += 1
             if done.realized:
-                stages["held"] += 1
+                counts["held"] += 1
                 checked.append(done)
         grasps = checked
+        stages["checked"], stages["held"] = counts["checked"], counts["held"]
         timings["check"] = time.perf_counter() - t
-    grasps.sort(key=lambda s: (s.posture.cost, _key(s)))
+    grasps = rank(grasps)
     reason = None
     if not grasps:
         misfits = sampled.too_small + sampled.too_large
         if reach is not None and misfits > len(sampled.points):  # most opposed samples did not fit
             reason = _size_reason(obj, reach, sampled, settings["hand"])
         else:
-            reason = _no_grasp_reason(stages, hand, check)
+            reason = _no_grasp_reason(stages, settings, hand, check)
     reporter.close()
     screened = (
-        np.array([np.asarray(c[2].contacts.positions) for c in pool]).reshape(-1, 3, 3),
+        np.array([c[3] for c in pool]).reshape(-1, 3, 3),
         np.array([c[0] for c in pool]),
     )
-    return Plan(scene, obj, settings, stages, tuple(grasps), reason, timings, screened)
+    return Plan(scene, obj, settings, stages, tuple(grasps), reason, timings, screened, tuple(notes))
 
 
 def _kept(sol: Any) -> bool:
@@ -628,6 +683,29 @@ def _kept(sol: Any) -> bool:
     JSON, even from contacts rounded to 9 digits, gets the same verdict.
     """
     return bool(sol.realized) and (sol.hand is None or sol.hand.margin_reason() is None)
+
+
+def rank(grasps: list[Any]) -> list[Any]:
+    """The grasps by cost; runs of costs within ``COST_TIE`` of the run's cheapest by push capacity.
+
+    A larger capacity (the push the planned forces still hold, :attr:`FrictionDetails.push_capacity`)
+    first; equal capacities keep the cost order.
+    """
+    ordered = sorted(grasps, key=lambda s: (s.posture.cost, _key(s)))
+    out: list[Any] = []
+    while ordered:
+        head = ordered[0].posture.cost
+        run = [s for s in ordered if s.posture.cost <= head * (1 + COST_TIE)]
+        ordered = ordered[len(run) :]
+        out.extend(sorted(run, key=lambda s: -_capacity(s)))  # stable: ties keep the cost order
+    return out
+
+
+def _capacity(sol: Any) -> float:
+    fr = sol.posture.friction
+    if fr is None:
+        return 0.0
+    return math.inf if fr.push_capacity is None else float(fr.push_capacity)  # None: no push slips it
 
 
 def _key(sol: Any) -> tuple[float, ...]:
@@ -696,12 +774,19 @@ class _TipFit:
         return True
 
 
-def _no_grasp_reason(stages: dict[str, int], hand: str | None, check: bool) -> str:
+def _no_grasp_reason(stages: dict[str, Any], settings: dict[str, Any], hand: str | None, check: bool) -> str:
     if stages["feasible"] == 0:
-        return (
-            f"none of the {stages['sampled']} candidate contact sets can hold the object at any posture "
-            "with this friction and these margins: try a larger mu or a smaller margin"
+        mu = np.atleast_1d(np.asarray(settings["mu"], dtype=float))
+        none = frictionless(mu)  # then a margin changes nothing, and is not named
+        margin = "" if none else f", margin {settings['margin']:g}"
+        asked = f"mu {mu_text(mu)}{margin} and squeeze {settings['min_normal']:.4g} N"
+        text = (
+            f"none of the {stages['sampled']} candidate contact sets holds the object at any of the "
+            f"{COARSE_DIRECTIONS} screened postures with {asked}"
         )
+        if none:  # a frictionless question is a fair one: say what it means
+            return f"{text}: {FRICTIONLESS_NOTE}"
+        return text + ": a larger mu or a smaller margin would widen the friction cones"
     if hand is not None and stages["reachable"] == 0:
         return f"the hand '{hand}' reaches none of the {stages['exact']} best contact sets"
     if hand is not None and stages["torque_ok"] == 0:

@@ -11,6 +11,8 @@ A scene holds the same keys as ``handpose solve``'s flags::
     hand = "allegro_right"         # or "none"
     surface = "mesh"               # fingers on the real surface, or "hull" (the paper's convex model)
     mu = 0.5                       # friction coefficient, or one per contact: [0.5, 0.5, 0.8]
+    push = 0.3                     # [Mg] pushes along the world axes to hold (friction model)
+    response = "stiffness"         # or "min_norm": how the forces answer a push
     method = "closed_form"         # or "numeric" (frictionless model only)
     title = "Box in an Allegro hand"
 """
@@ -26,7 +28,17 @@ import numpy as np
 
 from ._io import read_toml
 from .exceptions import InputError
-from .inputs import DEFAULT_GRAVITY, DEFAULT_SURFACE, check_surface, parse_mu, parse_points, parse_posture
+from .inputs import (
+    DEFAULT_GRAVITY,
+    DEFAULT_HAND,
+    DEFAULT_METHOD,
+    DEFAULT_SURFACE,
+    DEFAULT_TORQUE_LIMITS,
+    check_surface,
+    parse_mu,
+    parse_points,
+    parse_posture,
+)
 from .objects import MESH_SUFFIXES
 
 
@@ -47,9 +59,14 @@ class Scene:
         mu: friction coefficient (a float or one per contact), or None for the paper's
             frictionless model.
         margin: friction safety factor S >= 1 of the friction model (``|f_t| <= mu f_n / S``),
-            or None for the default (2).
+            or None for the default (``inputs.DEFAULT_MARGIN``).
         min_normal: smallest normal force of every contact in the friction model [N], or
-            None for the default (one object weight, M g).
+            None for the default (``inputs.DEFAULT_MIN_NORMAL_WEIGHTS`` object weights).
+        push: P [Mg]: friction grasps also hold pushes of P M g at the COM along the six
+            world axes, or None for the default (``inputs.DEFAULT_PUSH``); 0 turns them off.
+        response: how the forces answer a push: ``"stiffness"`` (weighted by the hand's
+            stiffness) or ``"min_norm"``, or None for the default
+            (:func:`handpose.inputs.default_response`: stiffness with a hand).
         torque_limits: with a hand and friction, keep the joint torques within the hand's
             limits in the posture search (on by default).
         method: ``"closed_form"`` or ``"numeric"`` (frictionless model).
@@ -65,12 +82,14 @@ class Scene:
     contacts: np.ndarray | None = None
     posture: tuple[float, float] | None = None
     gravity: float = DEFAULT_GRAVITY
-    hand: str = "none"
+    hand: str = DEFAULT_HAND
     mu: float | tuple[float, ...] | None = None
     margin: float | None = None
     min_normal: float | None = None
-    torque_limits: bool = True
-    method: str = "closed_form"
+    push: float | None = None
+    response: str | None = None
+    torque_limits: bool = DEFAULT_TORQUE_LIMITS
+    method: str = DEFAULT_METHOD
     title: str | None = None
     surface: str = DEFAULT_SURFACE
 
@@ -119,7 +138,7 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         candidate = p.parent / obj
         looks_like_path = "/" in obj or os.sep in obj or Path(obj).suffix != ""
         values["object"] = str(candidate) if looks_like_path else obj
-    for key in ("scale", "mass", "density", "gravity", "margin", "min_normal"):
+    for key in ("scale", "mass", "density", "gravity", "margin", "min_normal", "push"):
         if key in data:
             values[key] = _number(key, data[key])
     if "contacts" in data:
@@ -139,7 +158,7 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
             values["surface"] = check_surface(data["surface"])
         except InputError as err:
             raise InputError(f"scene key 'surface': {err}") from err
-    for key in ("hand", "method", "title"):
+    for key in ("hand", "method", "title", "response"):
         if key in data:
             if not isinstance(data[key], str):
                 raise InputError(f"scene key '{key}' must be a string, got {data[key]!r}")
