@@ -473,7 +473,8 @@ def test_resuming_under_other_settings_stops_and_names_them(tmp_path):
     """
     folder = _box_folder(tmp_path / "in")
     out = tmp_path / "s.parquet"
-    common = ["batch", str(folder), "--out", str(out), "--candidates", "40", "--workers", "0"]
+    # without pushes 40 candidates give the box at least 4 distinct grasps (what --top 4 shows)
+    common = ["batch", str(folder), "--out", str(out), "--candidates", "40", "--workers", "0", "--push", "0"]
     r = run_cli(*common, "--top", "2", "--mu", "0.5")
     assert r.returncode == 0, r.stderr
     meta = json.loads(pq.read_schema(out).metadata[b"handpose.settings"])
