@@ -342,7 +342,7 @@ def test_a_nearly_convex_mesh_states_how_much_larger_its_hull_is(tmp_path):
     assert mesh.is_watertight and mesh.volume > 0
     mesh.export(tmp_path / "dented.stl")
     with pytest.warns(HandposeWarning, match="not convex") as caught:
-        load_object(tmp_path / "dented.stl", density=1000.0)
+        load_object(tmp_path / "dented.stl", density=1000.0, surface="hull")
     text = " ".join(str(w.message) for w in caught)
     expected = (mesh.convex_hull.volume / mesh.volume - 1) * 100
     stated = float(re.search(r"its convex hull's volume is ([\d.e+-]+) % larger than its own", text).group(1))
