@@ -57,7 +57,16 @@ from .scene import Scene
 from .tolerances import tol
 
 # its API, and three names re-exported from inputs.py
-__all__ = ["DEFAULT_CANDIDATES", "DEFAULT_TOP", "Plan", "Reach", "default_candidates", "hand_reach", "plan"]
+__all__ = [
+    "DEFAULT_CANDIDATES",
+    "DEFAULT_TOP",
+    "Plan",
+    "Reach",
+    "default_candidates",
+    "hand_reach",
+    "plan",
+    "rank",
+]
 COARSE_DIRECTIONS = 64  # postures of the screen
 RANDOM_SHARE = 0.3  # fully random triples among the first samples ...
 CLUSTER_SHARE = 0.2  # ... three fingers on one side (resting on them) ...; the rest oppose
