@@ -556,7 +556,7 @@ def test_a_frictionless_question_gets_information_not_advice():
     from handpose.pipeline import solve
     from handpose.scene import Scene
 
-    sol = solve(Scene(object="box", mu=0.0, min_normal=2.943))  # a squeeze of M g, asked for
+    sol = solve(Scene(object="box", mu=0.0, min_normal=2.943, push=0.0))  # a squeeze of M g, no push
     assert not sol.realized
     assert "with mu = 0 planned with min_normal 2.943 N" in sol.reason  # a margin does nothing at mu 0
     assert "would have to pull (best friction-cone margin" in sol.reason

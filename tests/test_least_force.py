@@ -388,3 +388,48 @@ def test_batch_rows_carry_the_pushes(tmp_path):
         assert r["push_capacity"] == pytest.approx(0.3, rel=1e-5)
         assert len(r["worst_usage"]) == 3
         assert all(w >= u - 1e-12 for w, u in zip(r["worst_usage"], r["friction_usage"]))
+
+
+def test_frictionless_contacts_cannot_hold_a_push():
+    """Three frictionless contacts push only along their normals: no posture holds a push.
+
+    Independent check: their normal-force span (3 wrenches) cannot contain the six push
+    wrenches, so the model must say infeasible (and capacity 0), while without pushes the
+    paper's frictionless question keeps its answer.
+    """
+    grasp = shipped("box")
+    Mg = grasp.weight(G)
+    normals = np.asarray(grasp.contacts.normals)
+    # the wrenches frictionless contacts can apply: L restricted to the normals (6 x 3)
+    B = np.zeros((9, 3))
+    for i in range(3):
+        B[3 * i : 3 * i + 3, i] = normals[i]
+    W = np.asarray(grasp.L) @ B
+    support = np.asarray(grasp.support)
+    x = np.linalg.lstsq(W, support, rcond=None)[0]
+    assert np.abs(W @ x - support).max() > 1e-3  # a push at the COM is not in their span
+    res = friction_result(grasp, 0.0, G, push=P)
+    assert not res.feasible and "frictionless" in res.friction.reason and "--push 0" in res.friction.reason
+    model = FrictionModel(grasp, 0.0, G, push=P)
+    assert not model.solve(np.array([0.0, 0.0, 1.0])).feasible
+    assert not model.solve_many(fibonacci_sphere(200)).feasible.any()
+    plain = friction_result(grasp, 0.0, G, push=0.0, margin=1.0, min_normal=0.0)
+    assert plain.feasible and plain.cost >= (Mg**2) / 3 * (1 - 1e-9)
+    r = run_cli("solve", "--object", "box", "--mu", "0")
+    assert r.returncode == 3 and "frictionless" in r.stderr, r.stderr
+
+
+def test_a_frictionless_contact_answers_a_push_along_its_normal_only():
+    """With one frictionless contact the response gives it no tangential force and still balances."""
+    grasp = shipped("box")
+    model = FrictionModel(grasp, [0.5, 0.0, 0.5], G, push=P)
+    assert model.push_balanced
+    R = model.Phi_d
+    np.testing.assert_allclose(np.asarray(grasp.L) @ R, np.asarray(grasp.support), atol=1e-12)
+    frame = np.asarray(grasp.contacts.frames)[1]
+    assert np.abs(frame[:, :2].T @ R[3:6]).max() < 1e-12  # contact 2: normal changes only
+    res = friction_result(grasp, [0.5, 0.0, 0.5], G, push=P)
+    assert res.feasible
+    for f in model.disturbed_forces(-np.asarray(res.gravity_direction), res.forces):
+        tangential = frame[:, :2].T @ np.reshape(f, (-1, 3))[1]
+        assert np.abs(tangential).max() < 1e-9 * grasp.weight(G)

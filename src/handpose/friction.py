@@ -315,8 +315,8 @@ class FrictionModel:
         self.mu_plan = self.mu / self.margin  # the cones the forces are planned in
         self.N = internal_force_basis(np.asarray(grasp.L))  # (3n, k)
         self.Phi = np.asarray(grasp.force_map)  # (3n, 3): forces per unit Mg u
-        self.Phi_d = self.Phi if stiffness is None else stiffness_response(grasp, stiffness)  # to a push
         self._inward = -np.asarray(grasp.contacts.normals)
+        self.Phi_d, self.push_balanced = self._push_response(stiffness)  # to a push
         frames = np.asarray(grasp.contacts.frames)
         self._tangents = frames[:, :, :2]
         eq_rows = []
@@ -328,6 +328,37 @@ class FrictionModel:
         self._eliminate(np.vstack(eq_rows) if eq_rows else np.zeros((0, 3 * n)))
 
     # ---- set-up ----
+    def _push_response(self, stiffness: np.ndarray | None) -> tuple[np.ndarray, bool]:
+        """(3n, 3) the forces' change per unit push, and whether it balances every push.
+
+        Minimum-norm without ``stiffness``, stiffness-weighted with it. A frictionless
+        contact can only change its normal force: its tangential stiffness is zero, so
+        the response is ``K L^T (L K L^T)^+ support`` with those contacts' blocks reduced
+        to their normal stiffness. When the remaining contacts cannot balance a push in
+        every direction (three frictionless contacts never can), no posture holds a push.
+        """
+        slippery = np.flatnonzero(self.mu_plan == 0)
+        if not len(slippery):
+            if stiffness is None:
+                return self.Phi, True
+            return stiffness_response(self.grasp, stiffness), True
+        K = np.eye(3 * self.n) if stiffness is None else np.array(stiffness, dtype=float)
+        for i in slippery:
+            s, nrm = slice(3 * i, 3 * i + 3), self._inward[i]
+            k_n = float(nrm @ K[s, s] @ nrm)
+            K[s, :] = 0.0
+            K[:, s] = 0.0
+            K[s, s] = k_n * np.outer(nrm, nrm)
+        L, support = np.asarray(self.grasp.L), np.asarray(self.grasp.support)
+        LKL = L @ K @ L.T
+        R = K @ L.T @ np.linalg.lstsq(LKL, support, rcond=tol.rank)[0]
+        balanced = bool(np.abs(L @ R - support).max() <= tol.push_balance * np.abs(support).max())
+        return R, balanced
+
+    def _push_unheld(self) -> bool:
+        """Whether the model's pushes cannot be balanced at all (frictionless contacts)."""
+        return self.push > 0 and not self.push_balanced
+
     def _eliminate(self, E_f: np.ndarray) -> None:
         """Reduce to free variables y and allowed directions u = Qu w (mu = 0 rows).
 
@@ -480,6 +511,8 @@ class FrictionModel:
         """(feasible (B,), cost (B,) [N^2] with inf where infeasible, y (B, k)) at unit U."""
         U = np.atleast_2d(np.asarray(U, dtype=float))
         B = len(U)
+        if self._push_unheld():
+            return np.zeros(B, dtype=bool), np.full(B, np.inf), np.zeros((B, self.free_dims))
         H = self.rows.h(U)
         inside = _socp.in_cones(H, self.rows.dims)  # the minimum-norm forces already hold
         Y = np.zeros((B, self.free_dims))
@@ -512,6 +545,8 @@ class FrictionModel:
         """Optimal forces at one push direction u (unit, mesh frame)."""
         u = np.asarray(u, dtype=float)
         u = u / math.sqrt(float(u @ u))
+        if self._push_unheld():
+            return ForceSolution(False, readonly(u), None, None, None)
         if self._restricted and np.linalg.norm(u - self.Qu @ (self.Qu.T @ u)) > tol.cone_solve:
             return ForceSolution(False, readonly(u), None, None, None)
         h = self.rows.Su @ u + self.rows.s0
@@ -634,8 +669,10 @@ class FrictionModel:
         with a hand, every joint within its torque limit: per state a ray ``x0 + P x1`` in
         a product of cones, whose exit is exact (:func:`_ray_exit`). 0 when the rest
         forces already sit on a cone's edge and a push moves them out; None when no push
-        makes anything slip (only frictionless contacts with tangential responses).
+        makes anything slip; 0 when frictionless contacts cannot balance a push at all.
         """
+        if not self.push_balanced:
+            return 0.0
         u = np.asarray(u, dtype=float)
         f = np.ravel(forces) / self.Mg
         C, dims = self._cone_block()
@@ -1107,6 +1144,8 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
         model: the friction model.
         starts: (k, 3) extra directions to try (e.g. the optimum without torque limits).
     """
+    if model._push_unheld():
+        return FrictionPosture(False, None, None, None, 0.0, 0, _unheld_push_reason(model))
     evaluations = 0
     seed_u = None
     proven = model.torques is None  # the exact test applies (torque limits bound the squeeze)
@@ -1199,6 +1238,17 @@ def optimize_posture(model: FrictionModel, starts: np.ndarray | None = None) -> 
     return FrictionPosture(True, best.u, best.cost, best.forces, fraction, evaluations, None)
 
 
+def _unheld_push_reason(model: FrictionModel) -> str:
+    """Why no posture holds the pushes when frictionless contacts cannot balance them."""
+    slippery = int((model.mu_plan == 0).sum())
+    return (
+        f"no gravity direction can be held against pushes of {model.push:g} M g: {slippery} of the "
+        f"{model.n} contacts are frictionless (mu = {mu_text(model.mu)}) and can only push along "
+        "their normals, which cannot balance a push in every direction; --push 0 plans for the "
+        "weight alone"
+    )
+
+
 def _infeasible_reason(model: FrictionModel, margin: float) -> str:
     """Why no posture can hold the object, in words."""
     if model.Qu.shape[1] == 0:
@@ -1275,9 +1325,13 @@ def _result(model: FrictionModel, posture: tuple[float, float] | None, starts: A
         fraction = feasible_share(
             model, model._solve_many(subspace_directions(model.Qu, SWEEP_DIRECTIONS), tol.cone_sweep)[0]
         )
-        reason = (
-            None if feasible else "no force distribution within the friction cones holds the object there"
-        )
+        reason = None
+        if not feasible:
+            reason = (
+                _unheld_push_reason(model)
+                if model._push_unheld()
+                else "no force distribution within the friction cones holds the object there"
+            )
         mode, method = "given", "given"
     loaded = model.solve(np.array([0.0, 0.0, 1.0]))
     if u is not None and float(u @ u_paper) < 0:

@@ -69,6 +69,8 @@ class Tolerances:
             lower IK levels count as stalled.
         joint_limit: [rad] distance from a joint limit below which the joint is at it.
         pad: slack on the dome test of a fingertip contact (a cosine).
+        push_balance: largest residual of the push response's balance ``L R - support``,
+            relative to the support's largest entry, for it to balance every push.
         antipodal: ``1 + u . Z`` below which a push direction counts as pointing down (the
             smallest turn taking it up is then computed as a special case).
         opposition_tie: difference of two contacts' opposition scores (cosines) below which
@@ -111,6 +113,7 @@ class Tolerances:
     joint_limit: float = 1e-12
     pad: float = 1e-9
     antipodal: float = 1e-6
+    push_balance: float = 1e-9
     opposition_tie: float = 1e-9
     plan_clearance: float = 0.01
     plan_reach: float = 5e-5
