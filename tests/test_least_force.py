@@ -168,18 +168,18 @@ def test_the_optimum_holds_its_pushes_and_costs_more(name):
         assert (model.friction_usage(f) <= 0.5 * (1 + 1e-6)).all()
     fr = res.friction
     assert fr.push == P and fr.response == "min_norm"
-    assert fr.push_capacity == pytest.approx(P, rel=1e-5)  # the least force is tight at P
+    # the least force is tight at P in the planned cones mu / S; in the real cones mu it holds more
+    assert fr.push_capacity > P * (1 + 1e-3)
     assert (fr.worst_usage >= fr.friction_usage - 1e-12).all()
     assert fr.worst_usage.max() == pytest.approx(0.5, rel=1e-5)
 
 
 def _bisect_capacity(model, u, forces):
-    """The largest P whose pushed states keep the planned cones, by bisection."""
+    """The largest P whose pushed states keep the real cones (mu, not mu / S), by bisection."""
 
-    def holds(p):  # every contact pushes and stays within mu / S (the squeeze is a rest constraint)
+    def holds(p):  # every contact pushes and stays within mu (the squeeze is a rest constraint)
         return all(
-            (model.normal_forces(f) >= 0).all()
-            and (model.friction_usage(f) <= 1 / model.margin + 1e-12).all()
+            (model.normal_forces(f) >= 0).all() and (model.friction_usage(f) <= 1 + 1e-12).all()
             for f in model.disturbed_forces(u, forces, p)
         )
 
@@ -194,17 +194,45 @@ def _bisect_capacity(model, u, forces):
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_push_capacity_matches_bisection(name):
-    """The exact ray exit equals bisection on the planned cones, for squeezed and plain forces."""
+    """The exact ray exit equals bisection on the real cones, for squeezed and plain forces."""
     grasp = shipped(name)
     squeezed = {"min_normal": grasp.weight(G), "push": 0.0}
-    for kwargs in (squeezed, {"min_normal": 0.5 * grasp.weight(G), "push": 0.2}):
+    compared = 0
+    optimum = friction_result(grasp, 0.5, G, margin=2.0, push=P).push_direction  # the least force that holds
+    for kwargs in (squeezed, {"min_normal": 0.5 * grasp.weight(G), "push": 0.2}, {"push": P}):
         model = FrictionModel(grasp, 0.5, G, margin=2.0, **kwargs)
-        for u in fibonacci_sphere(6):
+        for u in [*fibonacci_sphere(6), optimum]:
+            sol = model.solve(u)
+            if not sol.feasible:
+                continue
+            compared += 1
+            cap = model.push_capacity(u, sol.forces)
+            assert cap == pytest.approx(_bisect_capacity(model, u, sol.forces), abs=1e-6)
+    assert compared >= 3
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_push_capacity_is_the_reserve_of_the_margin(name):
+    """At a least-force optimum: capacity >= P, strictly with S > 1 when a friction cone binds;
+    with S = 1 the planned cones are the real ones and the capacity is the planned push P."""
+    grasp = shipped(name)
+    greater = 0
+    for margin in (1.0, 1.5, 2.0):
+        model = FrictionModel(grasp, 0.5, G, margin=margin, push=P)
+        for u in fibonacci_sphere(8):
             sol = model.solve(u)
             if not sol.feasible:
                 continue
             cap = model.push_capacity(u, sol.forces)
-            assert cap == pytest.approx(_bisect_capacity(model, u, sol.forces), abs=1e-6)
+            # the planned cones (the old meaning): the planned mu / S, tight at P
+            planned = FrictionModel(grasp, model.mu_plan, G, margin=1.0, push=P).push_capacity(u, sol.forces)
+            assert planned == pytest.approx(P, rel=1e-5)
+            if margin == 1.0:
+                assert cap == pytest.approx(planned, rel=1e-12)
+            else:  # no torque limits here: a friction cone binds, and the real cone holds more
+                assert cap > P * (1 + 1e-3)
+                greater += 1
+    assert greater >= 2
 
 
 def test_cli_json_reports_pushes(tmp_path):
@@ -216,7 +244,7 @@ def test_cli_json_reports_pushes(tmp_path):
     post = doc["posture"]
     assert doc["schema_version"] == 3
     assert post["push"] == 0.3 and post["response"] == "min_norm" and post["min_normal"] == 0.0
-    assert post["push_capacity"] == pytest.approx(0.3, rel=1e-5)
+    assert post["push_capacity"] > 0.3 * (1 + 1e-3)  # the real cones hold more than the planned mu / S
     usage = [f["worst_usage"] for f in doc["forces"]]
     assert len(usage) == 3 and max(usage) == pytest.approx(1 / post["margin"], rel=1e-5)
     assert all(f["worst_usage"] >= f["friction_usage"] for f in doc["forces"])
@@ -385,7 +413,7 @@ def test_batch_rows_carry_the_pushes(tmp_path):
     assert rows
     for r in rows:
         assert r["push"] == 0.3 and r["response"] == "min_norm" and r["min_normal"] == 0.0
-        assert r["push_capacity"] == pytest.approx(0.3, rel=1e-5)
+        assert r["push_capacity"] > 0.3 * (1 + 1e-3)  # measured in the real cones: the margin's reserve
         assert len(r["worst_usage"]) == 3
         assert all(w >= u - 1e-12 for w, u in zip(r["worst_usage"], r["friction_usage"]))
 

@@ -107,8 +107,9 @@ class FrictionDetails:
             axes (0: no pushes).
         response: how a push changes the forces: ``"min_norm"`` (the minimum-norm response)
             or ``"stiffness"`` (weighted by the hand's stiffness, :func:`stiffness_response`).
-        push_capacity: the largest push [Mg] the planned forces hold in the model
-            (:meth:`FrictionModel.push_capacity`), or None.
+        push_capacity: the largest push [Mg] the planned forces hold in the model's
+            response within the real cones mu (not mu / S) and the torque limits
+            (:meth:`FrictionModel.push_capacity`), or None (no push makes them slip).
         worst_usage: (n,) each contact's largest friction usage at rest and under the
             pushes, or None.
     """
@@ -380,17 +381,21 @@ class FrictionModel:
         self._c = np.zeros(k)
         self._G = np.ascontiguousarray(-self.rows.Sy)
 
-    def _cone_block(self) -> tuple[np.ndarray, list[int]]:
+    def _cone_block(self, mu: np.ndarray | None = None) -> tuple[np.ndarray, list[int]]:
         """(m, 3n) cone coordinates of the forces, and the cone dims (no squeeze).
 
         Contact i with friction: ``(mu f_n, f_x, f_y) / min(mu, 1)``, a second-order cone
         scaled so that the solver's absolute tolerance is relative to f_n; without
         friction: ``f_n``.
+
+        Args:
+            mu: (n,) the cones' friction coefficients; None: the planned ``mu / S``.
         """
         n = self.n
+        mus = self.mu_plan if mu is None else mu
         rows, dims = [], []
         for i in range(n):
-            mu = self.mu_plan[i]
+            mu = mus[i]
             if mu > 0:
                 block = np.zeros((3, 3 * n))
                 block[0, 3 * i : 3 * i + 3] = mu * self._inward[i]
@@ -662,20 +667,23 @@ class FrictionModel:
         return usage
 
     def push_capacity(self, u: np.ndarray, forces: np.ndarray) -> float | None:
-        """The largest push P [Mg] the planned forces hold in the model.
+        """The largest push P [Mg] the planned forces hold in the real friction cones.
 
         The rest forces fixed, each push ``+-P M g`` along a world axis answered by the
-        minimum-norm response must keep every contact in its planned cone (mu / S) and,
-        with a hand, every joint within its torque limit: per state a ray ``x0 + P x1`` in
-        a product of cones, whose exit is exact (:func:`_ray_exit`). 0 when the rest
-        forces already sit on a cone's edge and a push moves them out; None when no push
-        makes anything slip; 0 when frictionless contacts cannot balance a push at all.
+        model's response (``Phi_d``) must keep every contact in its real cone (mu, not the
+        planned mu / S: the margin is reserve, and this measures it) and, with a hand,
+        every joint within its torque limit: per state a ray ``x0 + P x1`` in a product of
+        cones, whose exit is exact (:func:`_ray_exit`). So at a least-force optimum with
+        S > 1 it exceeds the planned P unless a torque limit binds; with S = 1 it is the
+        planned P. 0 when the rest forces already sit on a cone's edge and a push moves
+        them out; None when no push makes anything slip; 0 when frictionless contacts
+        cannot balance a push at all.
         """
         if not self.push_balanced:
             return 0.0
         u = np.asarray(u, dtype=float)
         f = np.ravel(forces) / self.Mg
-        C, dims = self._cone_block()
+        C, dims = self._cone_block(self.mu)
         units = push_vectors(u[None], 1.0)[0]  # (6, 3)
         x0, x1 = C @ f, -(C @ self.Phi_d) @ units.T  # (m,), (m, 6): rows per unit P
         if self.torques is not None:

@@ -620,8 +620,8 @@ def _kept(sol: Any) -> bool:
 def rank(grasps: list[Any]) -> list[Any]:
     """The grasps by cost; runs of costs within ``COST_TIE`` of the run's cheapest by push capacity.
 
-    A larger capacity (the push the planned forces still hold, :attr:`FrictionDetails.push_capacity`)
-    first; equal capacities keep the cost order.
+    A larger capacity (the push the planned forces still hold in the real friction cones,
+    :attr:`FrictionDetails.push_capacity`) first; equal capacities keep the cost order.
     """
     ordered = sorted(grasps, key=lambda s: (s.posture.cost, _key(s)))
     out: list[Any] = []
