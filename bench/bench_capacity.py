@@ -1,0 +1,76 @@
+"""Does the computed push capacity predict which planned grasps survive larger pushes?
+
+Run: ``.venv/bin/python bench/bench_capacity.py [--object egg] [--top 30] [--step 0.05]``.
+Plans the object with point fingers (no hand: fast, and no torque limits), mu 0.5 and the
+default model (pushes of 0.3 M g, S = 1.75), then simulates each returned grasp in MuJoCo
+(``handpose.check``) under pushes at the COM of growing size along each of the six world
+axes (step, 2 step, ... up to ``--max`` M g, per axis until the first case that does not
+hold). A grasp's survival is the smallest over the axes of the largest push held. Prints
+per grasp the cost, the computed ``posture.push_capacity`` (real cones mu) and the survival,
+and the Spearman rank correlation of capacity and survival (and of cost, for comparison).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+
+from scipy.stats import spearmanr
+
+from handpose.pipeline import check
+from handpose.planner import plan
+from handpose.scene import Scene
+from handpose.sim import Case
+
+MU = 0.5
+
+
+def survival(sol, step: float, top: float) -> float:
+    """The largest push [M g] (a multiple of step) held along every world axis, growing per axis."""
+    worst = top
+    for k, axis in enumerate("xyz"):
+        for sign in (1.0, -1.0):
+            held, p = 0.0, step
+            while p <= min(worst, top) + 1e-12:
+                push = [0.0, 0.0, 0.0]
+                push[k] = sign * p
+                case = Case(f"push{sign * p:+.2f}{axis}", push=(push[0], push[1], push[2]))
+                if not check(sol, [case]).check.cases[0].held:
+                    break
+                held, p = p, p + step
+            worst = min(worst, held)  # a larger push on a later axis cannot raise the minimum
+    return worst
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--object", default="egg")
+    ap.add_argument("--top", type=int, default=30)
+    ap.add_argument("--step", type=float, default=0.05, help="push increment [M g]")
+    ap.add_argument("--max", type=float, default=2.0, help="largest push tried [M g]")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    t0 = time.perf_counter()
+    grasps = plan(Scene(object=args.object, hand="none", mu=MU), top=args.top).grasps
+    print(f"{args.object}, point fingers, mu {MU}: {len(grasps)} planned grasps ({time.perf_counter() - t0:.1f} s)")
+    print(f"{'#':>3} {'cost [N^2]':>11} {'capacity [Mg]':>14} {'survives [Mg]':>14}")
+    costs, caps, held = [], [], []
+    for i, sol in enumerate(grasps):
+        fr = sol.posture.friction
+        cap = float("inf") if fr.push_capacity is None else fr.push_capacity
+        s = survival(sol, args.step, args.max)
+        costs.append(sol.posture.cost)
+        caps.append(cap)
+        held.append(s)
+        print(f"{i + 1:>3} {sol.posture.cost:>11.4f} {cap:>14.4f} {s:>14.2f}")
+    if len(grasps) >= 3:
+        rho, pval = spearmanr(caps, held)
+        rho_c, pval_c = spearmanr(costs, held)
+        print(f"Spearman(capacity, survival) = {rho:+.3f} (p = {pval:.3g}, n = {len(grasps)})")
+        print(f"Spearman(cost, survival)     = {rho_c:+.3f} (p = {pval_c:.3g})")
+    print(f"total {time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
