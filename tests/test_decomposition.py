@@ -136,3 +136,15 @@ def test_a_crashing_decomposition_is_retried_with_remeshing_then_refused(tmp_pat
         decompose(mesh.vertices * 1.1 + 0.01, mesh.faces)  # another mesh: not cached
     monkeypatch.setattr(decomposition, "_CHILD", "import os; os.abort()")  # the child dies
     assert real(mesh.vertices, mesh.faces, decomposition.DEFAULT_SETTINGS, "off") is None
+
+
+def test_a_hanging_decomposition_is_abandoned_at_its_timeout(monkeypatch):
+    """A child that never finishes is killed at COACD_TIMEOUT and counts as a failed decomposition."""
+    import time
+
+    monkeypatch.setattr(decomposition, "_CHILD", "import time; time.sleep(60)")
+    monkeypatch.setattr(decomposition, "COACD_TIMEOUT", 0.5)
+    mesh = ring(12)
+    start = time.monotonic()
+    assert decomposition._isolated(mesh.vertices, mesh.faces, decomposition.DEFAULT_SETTINGS, "off") is None
+    assert time.monotonic() - start < 10.0

@@ -461,3 +461,12 @@ def test_a_frictionless_contact_answers_a_push_along_its_normal_only():
     for f in model.disturbed_forces(-np.asarray(res.gravity_direction), res.forces):
         tangential = frame[:, :2].T @ np.reshape(f, (-1, 3))[1]
         assert np.abs(tangential).max() < 1e-9 * grasp.weight(G)
+
+
+def test_a_row_already_outside_at_rest_gives_no_capacity():
+    """A linear row (a torque limit) violated at P = 0 ends the ray at 0, even if a push would ease it."""
+    from handpose.friction import _ray_exit
+
+    assert _ray_exit(np.array([-0.1]), np.array([1.0]), [1]) == 0.0
+    assert _ray_exit(np.array([0.1]), np.array([-1.0]), [1]) == pytest.approx(0.1)
+    assert math.isinf(_ray_exit(np.array([0.1]), np.array([1.0]), [1]))

@@ -30,6 +30,7 @@ from .exceptions import InputError
 
 CACHE_ENV = "HANDPOSE_CACHE"
 MIN_PIECE_VOLUME = 1e-6  # [extent^3] smaller pieces are dropped (slivers MuJoCo cannot weigh)
+COACD_TIMEOUT = 900.0  # [s] a decomposition still running then is abandoned (CoACD can hang)
 
 
 @dataclass(frozen=True)
@@ -216,13 +217,20 @@ def _isolated(
     import sys
     import tempfile
 
+    from ._isolate import die_with_parent
+
     with tempfile.TemporaryDirectory(prefix="handpose-coacd-") as folder:
         given, taken = Path(folder) / "mesh.npz", Path(folder) / "pieces.npz"
         np.savez(given, unit=unit, faces=faces)
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
         options = json.dumps(dataclasses.asdict(settings))
         args = [sys.executable, "-c", _CHILD, str(given), str(taken), options, mode]
-        done = subprocess.run(args, env=env, capture_output=True, check=False)
+        try:  # the child dies with this process, and is killed past the timeout
+            done = subprocess.run(
+                args, env=env, capture_output=True, check=False, timeout=COACD_TIMEOUT, preexec_fn=die_with_parent
+            )
+        except subprocess.TimeoutExpired:
+            return None
         if done.returncode != 0 or not taken.is_file():
             return None
         with np.load(taken) as data:

@@ -847,7 +847,9 @@ def _ray_exit(x0: np.ndarray, x1: np.ndarray, dims: list[int]) -> float:
         block = np.concatenate([x0[o : o + q], x1[o : o + q]])
         size = tol.cone_solve * max(1.0, float(np.abs(block).max()))
         if q == 1:
-            if t1 < 0:
+            if t0 < -size:
+                end = 0.0  # already outside at s = 0 (e.g. a joint over its limit at rest)
+            elif t1 < 0:
                 end = min(end, max(0.0, -t0 / t1))
         else:
             v0, v1 = x0[o + 1 : o + q], x1[o + 1 : o + q]
