@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from handpose.batch import Settings, read_input, run_job
+from handpose.planning.batch import Settings, read_input, run_job
 
 SETTINGS = Settings()
 
@@ -49,7 +49,7 @@ def run(jobs, workers: int) -> tuple[float, list[float]]:
         n_workers=workers, threads_per_worker=1, processes=True, silence_logs=logging.ERROR
     ) as cluster:
         with Client(cluster) as client:
-            client.run(lambda: __import__("handpose.planner"))  # imports are not the batch's work
+            client.run(lambda: __import__("handpose.planning.planner"))  # imports are not the batch's work
             t = time.perf_counter()
             futures = [client.submit(run_job, j, SETTINGS, pure=False) for j in jobs]
             wait(futures)

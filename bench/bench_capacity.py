@@ -20,18 +20,19 @@ import warnings
 import numpy as np
 from scipy.stats import spearmanr
 
-from handpose.friction import FrictionModel
+from handpose.friction.model import FrictionModel
+from handpose.io.scene import Scene
 from handpose.pipeline import check
-from handpose.planner import plan
-from handpose.scene import Scene
-from handpose.sim import Case
+from handpose.planning.planner import plan
+from handpose.sim.check import Case
 
 MU = 0.5
 
 
 def survival(sol, step: float, top: float) -> tuple[float, str]:
     """The largest push [M g] (a multiple of step) held along every world axis, growing per
-    axis, and why the first push beyond it on the binding axis failed."""
+    axis, and why the first push beyond it on the binding axis failed.
+    """
     worst, why = top, "held up to --max"
     for k, axis in enumerate("xyz"):
         for sign in (1.0, -1.0):
@@ -52,7 +53,8 @@ def survival(sol, step: float, top: float) -> tuple[float, str]:
 
 def normal_exit(sol, g: float) -> float:
     """The push [M g] at which the model's response first takes a contact's normal force to 0
-    (the check counts a pad below 1 % of M g as lost): a diagnostic next to the capacity."""
+    (the check counts a pad below 1 % of M g as lost): a diagnostic next to the capacity.
+    """
     post = sol.posture
     fr = post.friction
     model = FrictionModel(post.grasp, fr.mu, g, margin=fr.margin, min_normal=fr.min_normal, push=fr.push)
@@ -73,8 +75,12 @@ def main() -> None:
     warnings.simplefilter("ignore")
     t0 = time.perf_counter()
     grasps = plan(Scene(object=args.object, hand="none", mu=MU), top=args.top).grasps
-    print(f"{args.object}, point fingers, mu {MU}: {len(grasps)} planned grasps ({time.perf_counter() - t0:.1f} s)")
-    print(f"{'#':>3} {'cost [N^2]':>11} {'capacity [Mg]':>14} {'fn=0 [Mg]':>11} {'survives [Mg]':>14}  first failure")
+    print(
+        f"{args.object}, point fingers, mu {MU}: {len(grasps)} planned grasps ({time.perf_counter() - t0:.1f} s)"
+    )
+    print(
+        f"{'#':>3} {'cost [N^2]':>11} {'capacity [Mg]':>14} {'fn=0 [Mg]':>11} {'survives [Mg]':>14}  first failure"
+    )
     costs, caps, exits, held = [], [], [], []
     for i, sol in enumerate(grasps):
         fr = sol.posture.friction

@@ -21,9 +21,9 @@ import time
 import warnings
 
 from handpose.inputs import DEFAULT_MARGIN, DEFAULT_MIN_NORMAL_WEIGHTS, DEFAULT_PUSH
+from handpose.io.scene import Scene
 from handpose.pipeline import check, solve
-from handpose.scene import Scene
-from handpose.sim import SimModel, default_cases
+from handpose.sim.check import SimModel, default_cases
 
 SHIPPED = ("box", "sphere", "cylinder", "egg", "bottle")
 MU = 0.5

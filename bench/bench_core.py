@@ -20,13 +20,13 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from handpose.contacts import project_contacts
-from handpose.grasp import build_grasp
-from handpose.objects import load_object
+from handpose.core.contacts import project_contacts
+from handpose.core.grasp import build_grasp
+from handpose.core.posture import optimal_posture
+from handpose.geometry.objects import load_object
+from handpose.io.report import to_json
+from handpose.io.scene import Scene
 from handpose.pipeline import Solution
-from handpose.posture import optimal_posture
-from handpose.report import to_json
-from handpose.scene import Scene
 
 
 def scanned_capsule(path: Path) -> Path:

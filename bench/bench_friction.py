@@ -21,11 +21,11 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
-from handpose import _socp
-from handpose.contacts import project_contacts
-from handpose.friction import FrictionModel, optimize_posture
-from handpose.grasp import build_grasp
-from handpose.objects import load_object
+from handpose.core.contacts import project_contacts
+from handpose.core.grasp import build_grasp
+from handpose.friction import socp as _socp
+from handpose.friction.model import FrictionModel, optimize_posture
+from handpose.geometry.objects import load_object
 
 G = 9.81
 MU = 0.5

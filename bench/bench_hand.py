@@ -18,12 +18,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from grasps import grasp_set  # noqa: E402
 
-from handpose.contacts import project_contacts  # noqa: E402
-from handpose.grasp import build_grasp  # noqa: E402
-from handpose.hand import load_hand  # noqa: E402
-from handpose.ik import GraspIK, solve_hand  # noqa: E402
-from handpose.objects import object_from_mesh  # noqa: E402
-from handpose.posture import optimal_posture  # noqa: E402
+from handpose.core.contacts import project_contacts  # noqa: E402
+from handpose.core.grasp import build_grasp  # noqa: E402
+from handpose.core.posture import optimal_posture  # noqa: E402
+from handpose.geometry.objects import object_from_mesh  # noqa: E402
+from handpose.hand.ik import GraspIK, solve_hand  # noqa: E402
+from handpose.hand.model import load_hand  # noqa: E402
 
 
 def run(n_per_kind: int = 40, seed: int = 0, verbose: bool = False) -> dict:

@@ -27,10 +27,10 @@ import math
 import time
 import warnings
 
+from handpose.io.scene import Scene
 from handpose.pipeline import check, solve
-from handpose.planner import plan
-from handpose.scene import Scene
-from handpose.sim import Case, default_cases
+from handpose.planning.planner import plan
+from handpose.sim.check import Case, default_cases
 
 SHIPPED = ("box", "sphere", "cylinder", "egg", "bottle")
 MU = 0.5
@@ -80,7 +80,7 @@ def shipped(margins: list[float]) -> dict:
             for hand in HANDS:
                 extra = settings_of(margin)
                 if margin is None:
-                    from handpose.objects import load_object
+                    from handpose.geometry.objects import load_object
 
                     extra["min_normal"] = load_object(obj).mass * 9.81
                 sol = solve(Scene(object=obj, hand=hand, **extra))
@@ -124,7 +124,7 @@ def plans(margins: list[float], top: int) -> None:
             extra = settings_of(margin)
             if margin is None:
                 extra.pop("min_normal", None)  # the planner's previous default: FN = M g
-                from handpose.objects import load_object
+                from handpose.geometry.objects import load_object
 
                 extra["min_normal"] = load_object(obj).mass * 9.81
             t = time.perf_counter()
@@ -142,8 +142,8 @@ def plans(margins: list[float], top: int) -> None:
 def responses() -> None:
     import numpy as np
 
+    from handpose.hand.torques import torque_map
     from handpose.pipeline import _hand_stiffness
-    from handpose.torques import torque_map
 
     print("\n== response to a push: |predicted - measured change of the pad forces| / |measured|, hand")
     print(f"{'object':<9} {'min_norm (median, range)':<28} {'stiffness (median, range)':<28}")

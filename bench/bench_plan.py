@@ -24,11 +24,18 @@ import warnings
 
 import numpy as np
 
-from handpose.friction import FrictionModel, fibonacci_sphere, least_costs, optimize_posture
-from handpose.grasp import build_grasp
+from handpose.core.grasp import build_grasp
+from handpose.friction.model import FrictionModel, fibonacci_sphere, least_costs, optimize_posture
+from handpose.io.scene import Scene
 from handpose.pipeline import planning_margins, solve_object
-from handpose.planner import COARSE_DIRECTIONS, EXACT_WITHIN, _grasp, _Surface, default_candidates, plan
-from handpose.scene import Scene
+from handpose.planning.planner import (
+    COARSE_DIRECTIONS,
+    EXACT_WITHIN,
+    _grasp,
+    _Surface,
+    default_candidates,
+    plan,
+)
 
 SHIPPED = ["box", "sphere", "cylinder", "egg", "bottle"]
 MU = 0.5

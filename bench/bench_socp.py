@@ -27,11 +27,11 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from handpose import _socp
-from handpose.contacts import project_contacts
-from handpose.friction import FrictionModel, fibonacci_sphere
-from handpose.grasp import build_grasp
-from handpose.objects import load_object
+from handpose.core.contacts import project_contacts
+from handpose.core.grasp import build_grasp
+from handpose.friction import socp as _socp
+from handpose.friction.model import FrictionModel, fibonacci_sphere
+from handpose.geometry.objects import load_object
 from handpose.tolerances import tol
 
 SWEEP_TOL = tol.cone_sweep

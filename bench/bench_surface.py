@@ -52,22 +52,26 @@ def surface_gap(path: str, scale: float, points: np.ndarray, size: float) -> flo
 
 
 def plan_one(path: str, scale: float, surface: str, candidates: int, check: bool) -> dict:
+    from handpose.io.scene import Scene
     from handpose.pipeline import check as run_check
-    from handpose.planner import plan
-    from handpose.scene import Scene
+    from handpose.planning.planner import plan
 
     t = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        result = plan(Scene(object=path, scale=scale, hand="allegro_right", surface=surface), candidates=candidates)
+        result = plan(
+            Scene(object=path, scale=scale, hand="allegro_right", surface=surface), candidates=candidates
+        )
     row = {"grasps": len(result.grasps), "plan_s": time.perf_counter() - t, "gap": float("nan"), "held": None}
     if result.grasps:
         pts = np.vstack([np.asarray(g.contacts.positions) for g in result.grasps])
         row["gap"] = surface_gap(path, scale, pts, result.object.size)
-        row["gap1"] = surface_gap(path, scale, np.asarray(result.grasps[0].contacts.positions), result.object.size)
+        row["gap1"] = surface_gap(
+            path, scale, np.asarray(result.grasps[0].contacts.positions), result.object.size
+        )
         if check:
             if surface == "mesh" and not result.object.on_hull:
-                from handpose.decomposition import decompose
+                from handpose.geometry.decomposition import decompose
 
                 d = decompose(result.object.mesh.vertices, result.object.mesh.faces)
                 row["decompose_s"], row["pieces"], row["cached"] = d.seconds, len(d.pieces), d.cached
@@ -101,7 +105,9 @@ def decomposition_figures(path: str) -> None:
         inside |= m.submesh([np.flatnonzero(labels == k)], append=True, repair=False).contains(pts)
     mode = "off" if m.is_watertight and m.is_winding_consistent else "on"  # as handpose decides
     runs = {
-        "coacd 0.05": lambda: coacd.run_coacd(coacd.Mesh(m.vertices, m.faces), threshold=0.05, preprocess_mode=mode),
+        "coacd 0.05": lambda: coacd.run_coacd(
+            coacd.Mesh(m.vertices, m.faces), threshold=0.05, preprocess_mode=mode
+        ),
         "coacd 0.1 cheap": lambda: coacd.run_coacd(
             coacd.Mesh(m.vertices, m.faces),
             threshold=0.1,

@@ -15,9 +15,9 @@ import time
 import warnings
 from pathlib import Path
 
+from handpose.io.scene import Scene
+from handpose.io.viewer import build_scene, export_html
 from handpose.pipeline import solve
-from handpose.scene import Scene
-from handpose.viewer import build_scene, export_html
 
 
 def main() -> None:

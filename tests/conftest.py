@@ -13,9 +13,9 @@ import pytest
 import trimesh
 from hypothesis import settings
 
-from handpose.decomposition import DecompositionSettings
-from handpose.contacts import ContactSet, contact_frame
-from handpose.objects import RigidObject
+from handpose.core.contacts import ContactSet, contact_frame
+from handpose.geometry.decomposition import DecompositionSettings
+from handpose.geometry.objects import RigidObject
 
 # CI and `make test` run a fixed hypothesis profile (the same examples every run); the
 # suite also passes with random ones: pytest --hypothesis-profile=dev --hypothesis-seed=N
@@ -182,7 +182,7 @@ def run_cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> subpro
 @pytest.fixture(autouse=True, scope="session")
 def _decomposition_cache(tmp_path_factory):
     """Decompositions go to a session folder (never the user's cache), with cheap CoACD settings."""
-    from handpose import decomposition
+    from handpose.geometry import decomposition
 
     folder = tmp_path_factory.mktemp("cache")
     old_env, old_settings = os.environ.get(decomposition.CACHE_ENV), decomposition.DEFAULT_SETTINGS

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .conftest import ROOT, run_cli
+from tests.conftest import ROOT, run_cli
 
 BOX_CONTACTS = "-0.03,0,0.02;0.03,0.02,0.035;0.03,-0.02,0.03"
 
@@ -360,8 +360,9 @@ def test_a_users_hand_file_reaches_the_page(tmp_path):
 
 def test_the_json_is_written_before_a_later_output_fails(tmp_path, monkeypatch, capsys):
     """When the page fails to write, the JSON written before it is kept."""
-    from handpose import cli, viewer
+    from handpose import cli
     from handpose.exceptions import OutputError
+    from handpose.io import viewer
 
     def broken(sol, path):
         raise OutputError(f"cannot write '{path}': No space left on device")

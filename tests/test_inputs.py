@@ -8,12 +8,11 @@ import pytest
 
 import handpose
 from handpose import inputs
-from handpose.batch import Settings
 from handpose.exceptions import InputError
-from handpose.report import plan_json, to_json
-from handpose.scene import Scene
-
-from .conftest import run_cli
+from handpose.io.report import plan_json, to_json
+from handpose.io.scene import Scene
+from handpose.planning.batch import Settings
+from tests.conftest import run_cli
 
 
 def _numbers(text: str) -> dict:
@@ -44,7 +43,7 @@ def test_batch_settings_plan_what_plan_plans(hand):
 def test_one_name_for_the_default_friction_coefficient():
     """The plan's mu and the one a frictionless solution is simulated with are one default."""
     import handpose.pipeline as pipeline
-    import handpose.planner as planner
+    import handpose.planning.planner as planner
 
     assert not hasattr(pipeline, "CHECK_MU")
     assert planner.DEFAULT_MU is inputs.DEFAULT_MU
@@ -86,8 +85,10 @@ def test_solve_gives_the_clis_answer(hand):
     [
         (Scene(object="box", mu=0.0), ["--object", "box", "--mu", "0"]),  # every count by default
         (Scene(object="egg"), ["--object", "egg", "--candidates", "60"]),
-        (Scene(object="bottle", hand="allegro_right"), ["--object", "bottle", "--hand", "allegro_right",
-                                                        "--candidates", "40"]),
+        (
+            Scene(object="bottle", hand="allegro_right"),
+            ["--object", "bottle", "--hand", "allegro_right", "--candidates", "40"],
+        ),
     ],
     ids=["defaults", "point-fingers", "hand"],
 )
@@ -130,10 +131,10 @@ def test_margins_default_and_check_in_one_rule():
 
 def test_every_friction_entry_point_reads_the_margins_from_the_rules_module(monkeypatch):
     """Change the default margins in inputs.py: FrictionModel, friction_result and solve all follow."""
-    from handpose.contacts import project_contacts
-    from handpose.friction import FrictionModel, friction_result
-    from handpose.grasp import build_grasp
-    from handpose.objects import load_object
+    from handpose.core.contacts import project_contacts
+    from handpose.core.grasp import build_grasp
+    from handpose.friction.model import FrictionModel, friction_result
+    from handpose.geometry.objects import load_object
 
     monkeypatch.setattr(inputs, "DEFAULT_MARGIN", 3.0)
     monkeypatch.setattr(inputs, "DEFAULT_MIN_NORMAL_WEIGHTS", 0.5)

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from .conftest import ROOT
+from tests.conftest import ROOT
 
 BATCH = "pip install 'handpose[batch]'"
 SIM = "pip install 'handpose[sim]'"

@@ -12,8 +12,7 @@ from pathlib import Path
 import pytest
 
 import handpose
-
-from .conftest import ROOT
+from tests.conftest import ROOT
 
 
 def test_all_is_sorted_and_every_name_resolves():
@@ -24,11 +23,11 @@ def test_all_is_sorted_and_every_name_resolves():
 
 
 def test_a_module_with_all_exports_every_public_function_and_class():
-    """`from handpose.planner import *` gives plan: each __all__ lists the module's own API too."""
+    """`from handpose.planning.planner import *` gives plan: each __all__ lists the module's own API too."""
     import importlib
     import inspect
 
-    for name in ("planner",):
+    for name in ("planning.planner",):
         module = importlib.import_module(f"handpose.{name}")
         own = {
             n

@@ -1,67 +1,77 @@
-"""The object posture that minimizes grasp contact forces, and a hand that holds it."""
+"""The object posture that minimizes grasp contact forces, and a hand that holds it.
+
+The public API, by concept (each name is importable from here; the modules are listed in
+the docs' architecture page). Heavy optional libraries (MuJoCo, Dask, meshcat, matplotlib)
+load only inside the functions that need them.
+"""
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from handpose._version import __version__
+from handpose.core.contacts import ContactSet, contact_frame, project_contacts
+from handpose.core.grasp import Grasp, build_grasp
+from handpose.core.posture import PostureResult, evaluate_posture, optimal_posture
+from handpose.exceptions import (
+    ContactError,
+    HandposeError,
+    HandposeWarning,
+    InputError,
+    MeshError,
+    NumericalError,
+    UnknownName,
+    Unrealizable,
+)
+from handpose.friction.model import ForceBatch, ForceSolution, FrictionModel, friction_result
+from handpose.geometry.objects import RigidObject, load_object, shipped_objects
+from handpose.hand.ik import HandResult, solve_hand
+from handpose.hand.torques import torque_map
+from handpose.io.plot import plot_posture_map
+from handpose.io.scene import Scene, load_scene
+from handpose.io.viewer import export_html, export_plan_html
+from handpose.pipeline import Solution, check, solve
+from handpose.planning.batch import run_batch
+from handpose.planning.planner import Plan, hand_reach, plan
+from handpose.tolerances import tol
 
-__version__ = "0.1.0"
-
-# name -> module; resolved on first use so `import handpose` stays fast (trimesh,
-# Pinocchio and scipy load only when a function that needs them is called)
-_EXPORTS = {
-    "ContactError": "exceptions",
-    "ForceBatch": "friction",
-    "ForceSolution": "friction",
-    "HandResult": "ik",
-    "NumericalError": "exceptions",
-    "Plan": "planner",
-    "check": "pipeline",
-    "export_plan_html": "viewer",
-    "hand_reach": "planner",
-    "plan": "planner",
-    "run_batch": "batch",
-    "torque_map": "torques",
-    "ContactSet": "contacts",
-    "FrictionModel": "friction",
-    "Grasp": "grasp",
-    "HandposeError": "exceptions",
-    "HandposeWarning": "exceptions",
-    "InputError": "exceptions",
-    "MeshError": "exceptions",
-    "PostureResult": "posture",
-    "RigidObject": "objects",
-    "Scene": "scene",
-    "Solution": "pipeline",
-    "UnknownName": "exceptions",
-    "Unrealizable": "exceptions",
-    "build_grasp": "grasp",
-    "contact_frame": "contacts",
-    "evaluate_posture": "posture",
-    "export_html": "viewer",
-    "friction_result": "friction",
-    "load_object": "objects",
-    "load_scene": "scene",
-    "optimal_posture": "posture",
-    "plot_posture_map": "plot",
-    "project_contacts": "contacts",
-    "shipped_objects": "objects",
-    "solve_hand": "ik",
-    "solve": "pipeline",
-    "tol": "tolerances",
-}
-
-__all__ = sorted([*_EXPORTS, "__version__"])
-
-
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'handpose' has no attribute '{name}'")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return __all__
+__all__ = [
+    "ContactError",
+    "ContactSet",
+    "ForceBatch",
+    "ForceSolution",
+    "FrictionModel",
+    "Grasp",
+    "HandResult",
+    "HandposeError",
+    "HandposeWarning",
+    "InputError",
+    "MeshError",
+    "NumericalError",
+    "Plan",
+    "PostureResult",
+    "RigidObject",
+    "Scene",
+    "Solution",
+    "UnknownName",
+    "Unrealizable",
+    "__version__",
+    "build_grasp",
+    "check",
+    "contact_frame",
+    "evaluate_posture",
+    "export_html",
+    "export_plan_html",
+    "friction_result",
+    "hand_reach",
+    "load_object",
+    "load_scene",
+    "optimal_posture",
+    "plan",
+    "plot_posture_map",
+    "project_contacts",
+    "run_batch",
+    "shipped_objects",
+    "solve",
+    "solve_hand",
+    "tol",
+    "torque_map",
+]

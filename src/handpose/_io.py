@@ -8,7 +8,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from .exceptions import InputError, OutputError
+from handpose.exceptions import InputError, OutputError
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import InputError, NumericalError
-from .tolerances import tol
+from handpose.exceptions import InputError, NumericalError
+from handpose.tolerances import tol
 
 # what a grasp without friction cannot do, in the words of every "no grasp" message
 FRICTIONLESS_NOTE = "frictionless contacts push only along their normals"

@@ -47,7 +47,8 @@ def _join_signed_values(argv: list[str]) -> list[str]:
 
 
 def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
-    from . import inputs as d  # the defaults and ranges, stated once
+    from handpose import inputs as d  # the defaults and ranges, stated once
+
     p.add_argument("scene", nargs="?", metavar="SCENE.toml", help="scene file (flags override it)")
     p.add_argument("--object", metavar="PATH|NAME", help="mesh file, object TOML or shipped name")
     p.add_argument("--scale", type=float, metavar="S", help="mesh units -> metres (0.001 for mm)")
@@ -131,7 +132,7 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
 
 
 def _add_surface(p: argparse.ArgumentParser) -> None:
-    from . import inputs as d
+    from handpose import inputs as d
 
     p.add_argument(
         "--surface",
@@ -156,8 +157,8 @@ def _add_outputs(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the CLI's argument parser."""
-    from . import __version__
-    from . import inputs as d
+    from handpose import inputs as d
+    from handpose._version import __version__
 
     parser = _Parser(
         prog="handpose",
@@ -317,8 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _scene_from_args(args: argparse.Namespace) -> Any:
-    from .inputs import parse_mu, parse_points, parse_posture
-    from .scene import Scene, load_scene
+    from handpose.inputs import parse_mu, parse_points, parse_posture
+    from handpose.io.scene import Scene, load_scene
 
     scene = load_scene(args.scene) if args.scene else Scene()
     raw_contacts, raw_posture = getattr(args, "contacts", None), getattr(args, "posture", None)
@@ -348,7 +349,7 @@ def _scene_from_args(args: argparse.Namespace) -> Any:
 
 def _check_outputs(args: argparse.Namespace) -> None:
     """Fail early, before solving, when an output cannot be written."""
-    from .exceptions import InputError
+    from handpose.exceptions import InputError
 
     to_stdout = [flag for flag in ("json", "html", "plot") if getattr(args, flag, None) == "-"]
     if len(to_stdout) > 1:
@@ -366,7 +367,7 @@ def _check_outputs(args: argparse.Namespace) -> None:
 
 def _require_outputs(args: argparse.Namespace) -> None:
     """Fail before solving when an output's optional module is missing (one line, exit 2)."""
-    from ._util import require_module
+    from handpose._util import require_module
 
     if getattr(args, "plot", None):
         require_module("matplotlib", "--plot", "plot")
@@ -375,7 +376,7 @@ def _require_outputs(args: argparse.Namespace) -> None:
 
 
 def _check_output(path: str | None, what: str) -> None:
-    from .exceptions import OutputError
+    from handpose.exceptions import OutputError
 
     if path is None or path == "-":
         return
@@ -392,7 +393,7 @@ def _check_output(path: str | None, what: str) -> None:
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
-    from .pipeline import check, solve
+    from handpose.pipeline import check, solve
 
     _check_outputs(args)
     if args.check:
@@ -407,9 +408,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from ._io import write_atomic
-    from .planner import plan
-    from .report import plan_json, plan_summary
+    from handpose._io import write_atomic
+    from handpose.io.report import plan_json, plan_summary
+    from handpose.planning.planner import plan
 
     args.plot = None
     _check_outputs(args)
@@ -429,7 +430,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         write_atomic(args.json, plan_json(result))
         extra.append(f"json      {args.json}")
     if args.html and result.grasps:
-        from .viewer import export_plan_html, plan_html
+        from handpose.io.viewer import export_plan_html, plan_html
 
         if args.html == "-":
             sys.stdout.write(plan_html(result))
@@ -438,7 +439,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
             extra.append(f"page      {args.html} (top {len(result.grasps)} grasps)")
     elif args.html:  # a page of no grasp shows nothing: say so rather than leave the user guessing
         where = "stdout" if args.html == "-" else f"'{args.html}'"
-        from .exceptions import HandposeWarning
+        from handpose.exceptions import HandposeWarning
 
         text = f"no page written to {where}: the plan holds no grasp to show"
         warnings.warn(text, HandposeWarning, stacklevel=1)
@@ -470,9 +471,16 @@ def _progress_bar() -> Any:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    from .batch import DEFAULT_TIMEOUT, Settings, check_out, progress_bar, read_input, run_batch
-    from .exceptions import InputError
-    from .inputs import DEFAULT_GRAVITY, DEFAULT_SURFACE, DEFAULT_TOP, DEFAULT_TORQUE_LIMITS, parse_mu
+    from handpose.exceptions import InputError
+    from handpose.inputs import DEFAULT_GRAVITY, DEFAULT_SURFACE, DEFAULT_TOP, DEFAULT_TORQUE_LIMITS, parse_mu
+    from handpose.planning.batch import (
+        DEFAULT_TIMEOUT,
+        Settings,
+        check_out,
+        progress_bar,
+        read_input,
+        run_batch,
+    )
 
     # every run-wide value is checked before any work (a bad one in a CSV row is its row's error)
     if args.workers is not None and args.workers < 0:
@@ -526,7 +534,7 @@ def _require_sim() -> None:
     """Fail before solving when MuJoCo is missing (nothing gets written)."""
     import importlib.util
 
-    from .exceptions import InputError
+    from handpose.exceptions import InputError
 
     if importlib.util.find_spec("mujoco") is None:
         raise InputError(
@@ -536,15 +544,15 @@ def _require_sim() -> None:
 
 def _write_outputs(sol: Any, args: argparse.Namespace) -> int:
     """Write the JSON first (a later output failing must not lose it), then the page and plot."""
-    from ._io import write_atomic
-    from .report import summary, to_json
+    from handpose._io import write_atomic
+    from handpose.io.report import summary, to_json
 
     extra = []
     if args.json and args.json != "-":
         write_atomic(args.json, to_json(sol))
         extra.append(f"json      {args.json}")
     if args.html:
-        from .viewer import export_html, scene_html
+        from handpose.io.viewer import export_html, scene_html
 
         if args.html == "-":
             page, info = scene_html(sol)
@@ -553,7 +561,7 @@ def _write_outputs(sol: Any, args: argparse.Namespace) -> int:
             info = export_html(sol, args.html)
             extra.append(f"page      {args.html} (force arrows: 1 N = {info.force_scale * 1000:.3g} mm)")
     if args.plot:
-        from .plot import plot_posture_map
+        from handpose.io.plot import plot_posture_map
 
         plot_posture_map(sol, args.plot)
         extra.append(f"plot      {args.plot}")
@@ -575,10 +583,10 @@ def _finish(
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from ._util import require_module
-    from .pipeline import solve
-    from .report import summary
-    from .viewer import serve
+    from handpose._util import require_module
+    from handpose.io.report import summary
+    from handpose.io.viewer import serve
+    from handpose.pipeline import solve
 
     require_module("meshcat", "handpose view", None)
 
@@ -594,9 +602,9 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_objects(args: argparse.Namespace) -> int:
-    from ._io import read_toml
-    from ._resources import data_dir
-    from .objects import shipped_objects
+    from handpose._io import read_toml
+    from handpose._resources import data_dir
+    from handpose.geometry.objects import shipped_objects
 
     for name in shipped_objects():
         desc = read_toml(data_dir("objects") / f"{name}.toml")
@@ -605,7 +613,7 @@ def _cmd_objects(args: argparse.Namespace) -> int:
 
 
 def _cmd_hands(args: argparse.Namespace) -> int:
-    from .hand import load_hand_spec, shipped_hands
+    from handpose.hand.model import load_hand_spec, shipped_hands
 
     for name in shipped_hands():
         spec = load_hand_spec(name)
@@ -619,7 +627,7 @@ def _show_warning(
     message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: str | None = None
 ) -> None:
     """Print handpose's own warnings as one line; libraries' deprecation notes are dropped."""
-    from .exceptions import HandposeWarning
+    from handpose.exceptions import HandposeWarning
 
     if issubclass(category, HandposeWarning):
         sys.stderr.write(f"warning: {message}\n")
@@ -627,7 +635,7 @@ def _show_warning(
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; return the exit code."""
-    from .exceptions import HandposeError
+    from handpose.exceptions import HandposeError
 
     parser = build_parser()
     args = parser.parse_args(_join_signed_values(list(sys.argv[1:] if argv is None else argv)))

@@ -13,8 +13,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from .exceptions import InputError
-from .tolerances import tol
+from handpose.exceptions import InputError
+from handpose.tolerances import tol
 
 if TYPE_CHECKING:  # pragma: no cover
     import numpy as np

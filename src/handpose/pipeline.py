@@ -15,10 +15,12 @@ from typing import Any
 
 import numpy as np
 
-from .contacts import ContactSet, project_contacts
-from .exceptions import ContactError, HandposeWarning, InputError
-from .grasp import Grasp, build_grasp
-from .inputs import (
+from handpose.core.contacts import ContactSet, project_contacts
+from handpose.core.grasp import Grasp, build_grasp
+from handpose.core.posture import PostureResult, evaluate_posture, optimal_posture
+from handpose.exceptions import ContactError, HandposeWarning, InputError
+from handpose.geometry.objects import RigidObject, load_object
+from handpose.inputs import (
     DEFAULT_MU,
     check_gravity,
     check_margin,
@@ -28,9 +30,7 @@ from .inputs import (
     check_surface,
     margins,
 )
-from .objects import RigidObject, load_object
-from .posture import PostureResult, evaluate_posture, optimal_posture
-from .scene import Scene
+from handpose.io.scene import Scene
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ class Solution:
 
     def to_dict(self) -> dict[str, Any]:
         """Return the result as the JSON document of schema 3 (see the README)."""
-        from .report import to_dict
+        from handpose.io.report import to_dict
 
         return to_dict(self)
 
@@ -89,7 +89,7 @@ class Solution:
         """The 3-D page inline, for Jupyter: the self-contained page in an iframe."""
         import html
 
-        from .viewer import scene_html
+        from handpose.io.viewer import scene_html
 
         page, _ = scene_html(self)
         return f'<iframe srcdoc="{html.escape(page)}" style="width:100%;height:560px;border:0"></iframe>'
@@ -163,8 +163,8 @@ def solve_object(obj: RigidObject, scene: Scene, timings: dict[str, float] | Non
 
     hand = None
     if hand_spec is not None and posture.feasible:
-        from .hand import load_hand
-        from .ik import solve_hand
+        from handpose.hand.ik import solve_hand
+        from handpose.hand.model import load_hand
 
         t = time.perf_counter()
         hand = solve_hand(load_hand(hand_spec), obj, contacts, posture.object_pose)
@@ -188,9 +188,9 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
     depend on the posture: the wrist is free), and the hand is turned with the object to
     the new posture. When that search finds nothing, the first posture is kept and judged.
     """
-    from .friction import friction_result
-    from .tolerances import tol
-    from .torques import torque_map
+    from handpose.friction.model import friction_result
+    from handpose.hand.torques import torque_map
+    from handpose.tolerances import tol
 
     tm = torque_map(hand, posture.grasp.contacts)
     tau = tm.torques(posture.push_direction, g, posture.forces)
@@ -232,7 +232,7 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
 
 def _pushed_torques(posture: PostureResult, tm: Any, g: float) -> tuple[str, float, float] | None:
     """(joint, |torque| [N m], limit) of the joint furthest over its limit under a push, or None."""
-    from .tolerances import tol
+    from handpose.tolerances import tol
 
     fr = posture.friction
     if fr is None or fr.push == 0 or not posture.feasible:
@@ -249,7 +249,7 @@ def _pushed_torques(posture: PostureResult, tm: Any, g: float) -> tuple[str, flo
 
 def _disturbed_model(posture: PostureResult, tm: Any, g: float) -> Any:
     """The posture's friction model with the hand's torque limits (and its response to pushes)."""
-    from .friction import FrictionModel
+    from handpose.friction.model import FrictionModel
 
     fr = posture.friction
     stiffness = _hand_stiffness(posture.grasp, tm) if fr.response == "stiffness" else None
@@ -271,8 +271,8 @@ def _hand_stiffness(grasp: Grasp, tm: Any) -> np.ndarray:
     The joints' stiffness is the check's controller gain; a pad contact's is MuJoCo's for
     its ``solref`` time constant with the object's mass, ``M / (d_max t_c)^2``.
     """
-    from .sim import SimSettings
-    from .torques import contact_stiffness
+    from handpose.hand.torques import contact_stiffness
+    from handpose.sim.check import SimSettings
 
     s = SimSettings()
     pad = grasp.object.mass / (s.contact_dmax * s.contact_timeconst) ** 2
@@ -281,7 +281,7 @@ def _hand_stiffness(grasp: Grasp, tm: Any) -> np.ndarray:
 
 def _over_limits(posture: PostureResult, tm: Any, g: float) -> bool:
     """Whether a joint is over its limit at rest or, with pushes, under any of them."""
-    from .tolerances import tol
+    from handpose.tolerances import tol
 
     u = posture.push_direction
     states = [np.asarray(posture.forces)]
@@ -300,7 +300,7 @@ def _with_hand_capacity(posture: PostureResult, tm: Any, g: float) -> PostureRes
 def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
     given = None if scene.posture is None else tuple(math.radians(a) for a in scene.posture)
     if scene.mu is not None:
-        from .friction import friction_result
+        from handpose.friction.model import friction_result
 
         margin, min_normal, push = planning_margins(scene, grasp.weight(g))
         return friction_result(grasp, scene.mu, g, given, margin=margin, min_normal=min_normal, push=push)
@@ -348,7 +348,7 @@ def _hand_spec(name: str | None) -> str | None:
     """Return the hand's name (checked to exist) or None for 'none'."""
     if name is None or name == "none":
         return None
-    from .hand import load_hand_spec
+    from handpose.hand.model import load_hand_spec
 
     load_hand_spec(name)  # raises UnknownName, naming the known hands
     return name
@@ -358,18 +358,18 @@ POINT_FINGER_RADIUS = 0.012  # [m] point fingers without a hand: the Allegro's t
 
 
 def simulation_input(sol: Solution) -> Any:
-    """The physics check's input (:class:`handpose.sim.SimGrasp`) for a solution.
+    """The physics check's input (:class:`handpose.sim.check.SimGrasp`) for a solution.
 
     The object is simulated as the surface its contacts were planned on: its convex hull,
     or, for a non-convex object on its real surface, the convex pieces of its decomposition
-    (:func:`handpose.decomposition.decompose`, cached per mesh), with the object's own mass
+    (:func:`handpose.geometry.decomposition.decompose`, cached per mesh), with the object's own mass
     properties either way.
 
     Raises:
         InputError: the solution holds nothing to check (no feasible posture, or a hand
             that cannot hold it).
     """
-    from .sim import SimGrasp, SimHand
+    from handpose.sim.check import SimGrasp, SimHand
 
     post, hand = sol.posture, sol.hand
     if not post.feasible or post.forces is None:
@@ -396,7 +396,7 @@ def simulation_input(sol: Solution) -> Any:
     mu = np.asarray(post.friction.mu) if post.friction is not None else np.full(n, DEFAULT_MU)
     pieces = None
     if not sol.object.on_hull:
-        from .decomposition import decompose
+        from handpose.geometry.decomposition import decompose
 
         pieces = decompose(sol.object.mesh.vertices, sol.object.mesh.faces).pieces
     return SimGrasp(
@@ -423,7 +423,7 @@ def check(sol: Solution, cases: Any = None) -> Solution:
     The hand (or three point fingers pushing along the normals) holds the object with the
     planned forces: joint stiffness around the IK angles plus the feed-forward torques;
     the nominal case and perturbations (mu -20 %, mass +20 %, a 0.3 Mg push along each
-    world axis) are run (:mod:`handpose.sim`).
+    world axis) are run (:mod:`handpose.sim.check`).
 
     Args:
         sol: a solution with a feasible posture.
@@ -432,7 +432,7 @@ def check(sol: Solution, cases: Any = None) -> Solution:
     Raises:
         InputError: MuJoCo is not installed, or the solution holds nothing to check.
     """
-    from .sim import run_check
+    from handpose.sim.check import run_check
 
     t = time.perf_counter()
     result = run_check(simulation_input(sol), cases)

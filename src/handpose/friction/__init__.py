@@ -1,0 +1,1 @@
+"""Coulomb friction: the force model with margins and disturbances, its posture search, the cone solvers."""

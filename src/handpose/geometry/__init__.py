@@ -1,0 +1,1 @@
+"""The object's shape: mesh loading, hull and mass properties, collision, convex decomposition."""

@@ -1,0 +1,288 @@
+"""Approximate convex decomposition of an object's mesh (the physics check's collision shape).
+
+MuJoCo collides convex geoms only (a mesh geom is its convex hull), so a non-convex object
+is simulated as a set of convex pieces whose union approximates it: CoACD (Wei et al.
+2022, collision-aware concavity), the decomposition the grasp benchmarks use. It costs
+seconds to minutes per mesh, so each decomposition is computed once per mesh content and
+cached: the key is a hash of the mesh normalized to its extent (so a rescaled mesh reuses
+it), the method, its version and its settings; the file is written atomically, so a
+concurrent batch worker sees the whole file or none.
+
+The cache lives in ``$HANDPOSE_CACHE`` if set, else the user's cache directory
+(``platformdirs.user_cache_dir("handpose")`` when platformdirs is installed, else
+``$XDG_CACHE_HOME/handpose`` or ``~/.cache/handpose``), under ``decompositions/``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import time
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from handpose.exceptions import InputError
+
+CACHE_ENV = "HANDPOSE_CACHE"
+MIN_PIECE_VOLUME = 1e-6  # [extent^3] smaller pieces are dropped (slivers MuJoCo cannot weigh)
+COACD_TIMEOUT = 900.0  # [s] a decomposition still running then is abandoned (CoACD can hang)
+
+
+@dataclass(frozen=True)
+class DecompositionSettings:
+    """How a mesh is decomposed (CoACD's parameters; see ``coacd.run_coacd``).
+
+    Attributes:
+        threshold: concavity allowed in a piece, relative to the mesh's extent (CoACD's
+            default 0.05; smaller gives more, tighter pieces and costs more).
+        max_pieces: most pieces kept (-1: as many as the threshold needs).
+        resolution: CoACD's sampling resolution for the concavity metric.
+        mcts_iterations: its tree-search iterations per cut.
+        mcts_nodes: its tree-search children per node.
+        preprocess_resolution: the voxel resolution of its manifold pre-processing.
+        preprocess: ``"auto"``: no pre-processing for a closed mesh (a watertight,
+            consistently wound one: its pieces then lie on its surface exactly where it is
+            locally convex, where fingertips rest), CoACD's voxel remeshing for any other
+            (its pieces then stand ~1 % of the size proud of the surface); or ``"on"``,
+            ``"off"``.
+        seed: its random seed (the result is deterministic for a seed).
+    """
+
+    threshold: float = 0.05
+    max_pieces: int = -1
+    resolution: int = 2000
+    mcts_iterations: int = 150
+    mcts_nodes: int = 20
+    preprocess_resolution: int = 50
+    preprocess: str = "auto"
+    seed: int = 0
+
+
+DEFAULT_SETTINGS = DecompositionSettings()
+
+
+@dataclass(frozen=True)
+class Decomposition:
+    """Convex pieces of a mesh.
+
+    Attributes:
+        pieces: each piece's (vertices (v, 3) [m, the mesh's frame], faces (f, 3)), convex.
+        seconds: time to compute it (0 when read from the cache... plus the read).
+        cached: whether it was read from the cache.
+        path: the cache file.
+    """
+
+    pieces: tuple[tuple[np.ndarray, np.ndarray], ...]
+    seconds: float
+    cached: bool
+    path: Path | None
+
+
+def cache_dir() -> Path:
+    """The folder decompositions are cached in (see the module docstring); not created here."""
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        return Path(env)
+    try:
+        import platformdirs
+
+        return Path(platformdirs.user_cache_dir("handpose"))
+    except ImportError:
+        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        return Path(base) / "handpose"
+
+
+def _coacd() -> Any:
+    try:
+        import coacd
+    except ImportError as err:
+        raise InputError(
+            "simulating a non-convex object needs CoACD: pip install 'handpose[sim]' "
+            "(or simulate its convex hull with --surface hull)"
+        ) from err
+    return coacd
+
+
+def _key(unit_vertices: np.ndarray, faces: np.ndarray, settings: DecompositionSettings, version: str) -> str:
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(unit_vertices, dtype="<f8").tobytes())
+    h.update(np.ascontiguousarray(faces, dtype="<i8").tobytes())
+    h.update(f"coacd {version} {settings!r}".encode())
+    return h.hexdigest()[:32]
+
+
+def decompose(
+    vertices: np.ndarray, faces: np.ndarray, settings: DecompositionSettings | None = None
+) -> Decomposition:
+    """The convex pieces of a mesh, from the cache or computed (then cached).
+
+    Args:
+        vertices: (v, 3) the mesh's vertices [m].
+        faces: (f, 3) its triangles.
+        settings: CoACD's parameters (default: the module's ``DEFAULT_SETTINGS``, read at
+            call time).
+
+    Returns:
+        The pieces, in the mesh's frame and units.
+
+    Raises:
+        InputError: CoACD is not installed, or it returned no piece.
+    """
+    import trimesh
+
+    from handpose._io import write_atomic
+
+    t0 = time.perf_counter()
+    settings = DEFAULT_SETTINGS if settings is None else settings
+    vertices = np.asarray(vertices, dtype=float)
+    faces = np.asarray(faces, dtype=np.int64)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    centre, extent = 0.5 * (lo + hi), float((hi - lo).max())
+    unit = (vertices - centre) / extent
+    coacd = _coacd()
+    version = getattr(coacd, "__version__", "?")
+    mode = settings.preprocess
+    if mode == "auto":
+        mesh = trimesh.Trimesh(unit, faces, process=False)
+        mode = "off" if mesh.is_watertight and mesh.is_winding_consistent else "on"
+    path = cache_dir() / "decompositions" / f"{_key(unit, faces, settings, version + mode)}.npz"
+    pieces = _read(path)
+    cached = pieces is not None
+    if pieces is None:
+        parts = _isolated(unit, faces, settings, mode)
+        if parts is None and mode == "off":  # CoACD crashed on the mesh as given: remesh it first
+            parts = _isolated(unit, faces, settings, "on")
+        if parts is None:
+            raise InputError(
+                "the convex decomposition (CoACD) of the mesh failed; simulate its convex hull with "
+                "--surface hull"
+            )
+        pieces = [p for p in (convex_piece(v) for v in parts) if p is not None]
+        if not pieces:
+            raise InputError("the convex decomposition of the mesh returned no piece")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        buffer = io.BytesIO()
+        np.savez(buffer, *[a for piece in pieces for a in piece])
+        write_atomic(path, buffer.getvalue())
+    placed = tuple((readonly_copy(v * extent + centre), readonly_copy(f)) for v, f in pieces)
+    return Decomposition(placed, time.perf_counter() - t0, cached, path)
+
+
+def _run_coacd(
+    unit: np.ndarray, faces: np.ndarray, settings: DecompositionSettings, mode: str
+) -> list[np.ndarray]:
+    """CoACD's pieces' vertices (unit coordinates)."""
+    coacd = _coacd()
+    if hasattr(coacd, "set_log_level"):
+        coacd.set_log_level("error")
+    parts = coacd.run_coacd(
+        coacd.Mesh(unit, faces),
+        threshold=settings.threshold,
+        max_convex_hull=settings.max_pieces,
+        resolution=settings.resolution,
+        mcts_iterations=settings.mcts_iterations,
+        mcts_nodes=settings.mcts_nodes,
+        preprocess_resolution=settings.preprocess_resolution,
+        preprocess_mode=mode,
+        seed=settings.seed,
+    )
+    return [np.asarray(v, dtype=float) for v, _ in parts]
+
+
+_CHILD = """
+import sys, json, numpy as np
+from handpose.geometry.decomposition import DecompositionSettings, _run_coacd
+with np.load(sys.argv[1]) as data:
+    unit, faces = data["unit"], data["faces"]
+settings = DecompositionSettings(**json.loads(sys.argv[3]))
+parts = _run_coacd(unit, faces, settings, sys.argv[4])
+np.savez(sys.argv[2], *parts)
+"""
+
+
+def _isolated(
+    unit: np.ndarray, faces: np.ndarray, settings: DecompositionSettings, mode: str
+) -> list[np.ndarray] | None:
+    """CoACD run in a child Python process (it can crash on some meshes), or None when it failed.
+
+    A plain subprocess, not multiprocessing: it neither re-imports the caller's main module
+    nor needs a non-daemonic parent (Dask's workers are daemonic).
+    """
+    import dataclasses
+    import json
+    import subprocess
+    import sys
+    import tempfile
+
+    from handpose._isolate import die_with_parent
+
+    with tempfile.TemporaryDirectory(prefix="handpose-coacd-") as folder:
+        given, taken = Path(folder) / "mesh.npz", Path(folder) / "pieces.npz"
+        np.savez(given, unit=unit, faces=faces)
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+        options = json.dumps(dataclasses.asdict(settings))
+        args = [sys.executable, "-c", _CHILD, str(given), str(taken), options, mode]
+        try:  # the child dies with this process, and is killed past the timeout
+            done = subprocess.run(
+                args,
+                env=env,
+                capture_output=True,
+                check=False,
+                timeout=COACD_TIMEOUT,
+                preexec_fn=die_with_parent,
+            )
+        except subprocess.TimeoutExpired:
+            return None
+        if done.returncode != 0 or not taken.is_file():
+            return None
+        with np.load(taken) as data:
+            return [np.asarray(data[f"arr_{i}"], dtype=float) for i in range(len(data.files))]
+
+
+def convex_piece(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(vertices, outward-wound faces) of the convex hull of points, or None for a sliver.
+
+    Slivers (volume below ``MIN_PIECE_VOLUME`` of the unit extent, or flat) are dropped.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(points)
+    except (QhullError, ValueError):
+        return None
+    if hull.volume <= MIN_PIECE_VOLUME:
+        return None
+    used = np.unique(hull.simplices)
+    vertices = points[used]
+    faces = np.searchsorted(used, hull.simplices)
+    tri = vertices[faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    inward = np.einsum("ij,ij->i", normal, tri[:, 0] - vertices.mean(axis=0)) < 0
+    faces[inward] = faces[inward][:, ::-1]
+    return vertices, faces.astype(np.int64)
+
+
+def _read(path: Path) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """The cached pieces (unit coordinates), or None when absent or unreadable."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as data:
+            arrays = [data[f"arr_{i}"] for i in range(len(data.files))]
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # damaged: computed again
+        return None
+    if not arrays or len(arrays) % 2:
+        return None
+    return [(arrays[i], arrays[i + 1]) for i in range(0, len(arrays), 2)]
+
+
+def readonly_copy(a: np.ndarray) -> np.ndarray:
+    """A read-only copy of an array."""
+    out = np.array(a)
+    out.setflags(write=False)
+    return out

@@ -1,0 +1,1 @@
+"""Robot hands: descriptions and models, clearance, inverse kinematics, joint torques."""

@@ -1,0 +1,1 @@
+"""Choosing grasps: the planner and the batch over many objects."""

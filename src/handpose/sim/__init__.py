@@ -1,0 +1,1 @@
+"""The physics check: the grasp simulated in MuJoCo."""
