@@ -24,15 +24,14 @@ import warnings
 
 import numpy as np
 
-from handpose.core.grasp import build_grasp
 from handpose.friction.model import FrictionModel, fibonacci_sphere, least_costs, optimize_posture
+from handpose.geometry.surface import Surface
 from handpose.io.scene import Scene
 from handpose.pipeline import planning_margins, solve_object
 from handpose.planning.planner import (
     COARSE_DIRECTIONS,
     EXACT_WITHIN,
-    _grasp,
-    _Surface,
+    candidate_grasp,
     default_candidates,
     plan,
 )
@@ -51,7 +50,7 @@ def best_of(obj, scene, sets, exhaustive):
     """The least realized cost over contact sets: all of them (exhaustive) or the screened best."""
     g = float(scene.gravity)
     margin, fn, push = planning_margins(scene, obj.mass * g)
-    grasps = [x for x in (_grasp(obj, p, build_grasp) for p in sets) if x is not None]
+    grasps = [x for x in (candidate_grasp(obj, p) for p in sets) if x is not None]
     models = [FrictionModel(gr, MU, g, margin=margin, min_normal=fn, push=push) for gr in grasps]
     screened, _ = least_costs(models, fibonacci_sphere(COARSE_DIRECTIONS))
     order = np.argsort(screened, kind="stable")
@@ -75,7 +74,7 @@ def best_of(obj, scene, sets, exhaustive):
 
 def random_sets(obj, n, seed):
     rng = np.random.default_rng(seed)
-    p, _ = _Surface(obj).sample(rng, 3 * n)
+    p, _ = Surface(obj).sample(rng, 3 * n)
     return list(p.reshape(n, 3, 3))
 
 

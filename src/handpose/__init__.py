@@ -24,13 +24,14 @@ from handpose.exceptions import (
 from handpose.friction.model import ForceBatch, ForceSolution, FrictionModel, friction_result
 from handpose.geometry.objects import RigidObject, load_object, shipped_objects
 from handpose.hand.ik import HandResult, solve_hand
+from handpose.hand.reach import hand_reach
 from handpose.hand.torques import torque_map
 from handpose.io.plot import plot_posture_map
 from handpose.io.scene import Scene, load_scene
 from handpose.io.viewer import export_html, export_plan_html
 from handpose.pipeline import Solution, check, solve
 from handpose.planning.batch import run_batch
-from handpose.planning.planner import Plan, hand_reach, plan
+from handpose.planning.planner import Plan, plan
 from handpose.tolerances import tol
 
 __all__ = [

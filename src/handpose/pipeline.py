@@ -17,8 +17,8 @@ import numpy as np
 
 from handpose.core.contacts import ContactSet, project_contacts
 from handpose.core.grasp import Grasp, build_grasp
-from handpose.core.posture import PostureResult, evaluate_posture, optimal_posture
-from handpose.exceptions import ContactError, HandposeWarning, InputError
+from handpose.core.posture import FrictionDetails, PostureResult, evaluate_posture, optimal_posture
+from handpose.exceptions import ContactError, HandposeWarning, InputError, NumericalError
 from handpose.geometry.objects import RigidObject, load_object
 from handpose.inputs import (
     DEFAULT_MU,
@@ -128,21 +128,39 @@ def check_scene(scene: Scene) -> None:
     check_surface(scene.surface)
     if scene.method not in ("closed_form", "numeric"):
         raise InputError(f"unknown posture method '{scene.method}'; known: closed_form, numeric")
-    _hand_spec(scene.hand)
+    check_hand(scene.hand)
     _check_margins(scene)
 
 
 def solve_object(obj: RigidObject, scene: Scene, timings: dict[str, float] | None = None) -> Solution:
     """Run the pipeline from a loaded object (the scene's object fields are not read again).
 
+    :func:`solve_contacts` (contacts, grasp, posture), then :func:`add_hand` (hand, torques).
+
     Args:
         obj: the object.
         scene: the rest of the request (contacts, posture, gravity, hand, friction).
         timings: seconds already spent (e.g. ``load``), extended here.
     """
+    return add_hand(solve_contacts(obj, scene, timings))
+
+
+def solve_contacts(obj: RigidObject, scene: Scene, timings: dict[str, float] | None = None) -> Solution:
+    """The pipeline up to the posture: contacts projected, grasp, posture and forces; no hand yet.
+
+    The posture does not depend on the hand (its stiffness and torque limits enter in
+    :func:`add_hand`), so a planner can rank postures first and put the hand on the best.
+
+    Args:
+        obj: the object.
+        scene: the rest of the request (contacts, posture, gravity, friction).
+        timings: seconds already spent (e.g. ``load``), extended here.
+
+    Raises:
+        ContactError: no contacts given and the object has none, or unusable contacts.
+    """
     timings = dict(timings or {})
     g = check_gravity(scene.gravity)
-    hand_spec = _hand_spec(scene.hand)
     points = scene.contacts if scene.contacts is not None else obj.default_contacts
     if points is None:
         raise ContactError(
@@ -160,20 +178,52 @@ def solve_object(obj: RigidObject, scene: Scene, timings: dict[str, float] | Non
     t = time.perf_counter()
     posture = _posture(grasp, scene, g)
     timings["posture"] = time.perf_counter() - t
+    return Solution(scene, obj, contacts, grasp, posture, None, timings=timings)
 
-    hand = None
-    if hand_spec is not None and posture.feasible:
-        from handpose.hand.ik import solve_hand
-        from handpose.hand.model import load_hand
 
+def add_hand(sol: Solution) -> Solution:
+    """The solution with the scene's hand on it: IK, joint torques, the torque-limited posture.
+
+    Without a hand (or a feasible posture) the solution is returned as it is.
+    :func:`solve_object` is ``add_hand(solve_contacts(...))``.
+    """
+    hand_spec = check_hand(sol.scene.hand)
+    if hand_spec is None or not sol.posture.feasible or sol.hand is not None:
+        return sol
+    from handpose.hand.ik import solve_hand
+    from handpose.hand.model import load_hand
+
+    timings = dict(sol.timings)
+    posture = sol.posture
+    t = time.perf_counter()
+    hand = solve_hand(load_hand(hand_spec), sol.object, sol.contacts, _array(posture.object_pose))
+    timings["hand"] = time.perf_counter() - t
+    if hand.ok:
         t = time.perf_counter()
-        hand = solve_hand(load_hand(hand_spec), obj, contacts, posture.object_pose)
-        timings["hand"] = time.perf_counter() - t
-        if hand.ok:
-            t = time.perf_counter()
-            posture, hand = _hold(posture, hand, scene, g)
-            timings["torques"] = time.perf_counter() - t
-    return Solution(scene, obj, contacts, grasp, posture, hand, timings=timings)
+        posture, hand = _hold(posture, hand, sol.scene, check_gravity(sol.scene.gravity))
+        timings["torques"] = time.perf_counter() - t
+    return dataclasses.replace(sol, posture=posture, hand=hand, timings=timings)
+
+
+_BUG = "this is a bug in handpose, please report it with the input"
+
+
+def _array(value: np.ndarray | None) -> np.ndarray:
+    """A feasible posture's array (present by construction)."""
+    if value is None:
+        raise NumericalError(
+            "numerical failure: a feasible posture without its values; this is a bug in handpose"
+        )
+    return np.asarray(value)
+
+
+def _friction(posture: PostureResult) -> FrictionDetails:
+    """A friction posture's details (present by construction)."""
+    if posture.friction is None:
+        raise NumericalError(
+            "numerical failure: a friction posture without its details; this is a bug in handpose"
+        )
+    return posture.friction
 
 
 def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[PostureResult, Any]:
@@ -192,28 +242,29 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
     from handpose.hand.torques import torque_map
     from handpose.tolerances import tol
 
-    tm = torque_map(hand, posture.grasp.contacts)
-    tau = tm.torques(posture.push_direction, g, posture.forces)
+    grasp = _grasp_of(posture)
+    tm = torque_map(hand, grasp.contacts)
+    tau = tm.torques(_array(posture.push_direction), g, _array(posture.forces))
     fr = posture.friction
     over = _over_limits(posture, tm, g) if posture.feasible else False
-    optimal = fr is not None and posture.mode == "optimal" and posture.feasible
-    stiff = optimal and fr.push > 0 and planning_response(scene) == "stiffness"
-    if optimal and (stiff or (over and scene.torque_limits)):
-        better = friction_result(
-            posture.grasp,
-            fr.mu,
-            g,
-            margin=fr.margin,
-            min_normal=fr.min_normal,
-            torques=tm if scene.torque_limits else None,
-            starts=posture.push_direction[None],
-            push=fr.push,
-            stiffness=_hand_stiffness(posture.grasp, tm) if stiff else None,
-        )
-        if better.feasible:
-            posture, hand = better, hand.moved(better.object_pose)
-            tm = torque_map(hand, posture.grasp.contacts)
-            tau = tm.torques(posture.push_direction, g, posture.forces)
+    if fr is not None and posture.mode == "optimal" and posture.feasible:
+        stiff = fr.push > 0 and planning_response(scene) == "stiffness"
+        if stiff or (over and scene.torque_limits):
+            better = friction_result(
+                grasp,
+                fr.mu,
+                g,
+                margin=fr.margin,
+                min_normal=fr.min_normal,
+                torques=tm if scene.torque_limits else None,
+                starts=_array(posture.push_direction)[None],
+                push=fr.push,
+                stiffness=_hand_stiffness(grasp, tm) if stiff else None,
+            )
+            if better.feasible:
+                posture, hand = better, hand.moved(better.object_pose)
+                tm = torque_map(hand, _grasp_of(posture).contacts)
+                tau = tm.torques(_array(posture.push_direction), g, _array(posture.forces))
     if posture.friction is not None and posture.feasible:
         posture = _with_hand_capacity(posture, tm, g)
     hand = hand.with_torques(dict(zip(tm.joints, tau.tolist())), tol.cone_solve)
@@ -224,10 +275,18 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
             hand,
             torque_ok=False,
             reason=f"joint {j} would have to apply {value:.3g} N m under a push of "
-            f"{posture.friction.push:g} M g, over its {limit:.3g} N m limit: the grasp needs more force than "
+            f"{_friction(posture).push:g} M g, "
+            f"over its {limit:.3g} N m limit: the grasp needs more force than "
             "the hand can deliver",
         )
     return posture, hand
+
+
+def _grasp_of(posture: PostureResult) -> Grasp:
+    """A posture's grasp (present on every posture the pipeline builds)."""
+    if posture.grasp is None:
+        raise NumericalError(f"numerical failure: a posture without its grasp; {_BUG}")
+    return posture.grasp
 
 
 def _pushed_torques(posture: PostureResult, tm: Any, g: float) -> tuple[str, float, float] | None:
@@ -237,8 +296,8 @@ def _pushed_torques(posture: PostureResult, tm: Any, g: float) -> tuple[str, flo
     fr = posture.friction
     if fr is None or fr.push == 0 or not posture.feasible:
         return None
-    u = posture.push_direction
-    states = _disturbed_model(posture, tm, g).disturbed_forces(u, posture.forces)
+    u = _array(posture.push_direction)
+    states = _disturbed_model(posture, tm, g).disturbed_forces(u, _array(posture.forces))
     tau = np.array([tm.torques(u, g, f) for f in states])
     ratio = np.abs(tau).max(axis=0) / tm.limits
     k = int(np.argmax(ratio))
@@ -251,10 +310,11 @@ def _disturbed_model(posture: PostureResult, tm: Any, g: float) -> Any:
     """The posture's friction model with the hand's torque limits (and its response to pushes)."""
     from handpose.friction.model import FrictionModel
 
-    fr = posture.friction
-    stiffness = _hand_stiffness(posture.grasp, tm) if fr.response == "stiffness" else None
+    fr = _friction(posture)
+    grasp = _grasp_of(posture)
+    stiffness = _hand_stiffness(grasp, tm) if fr.response == "stiffness" else None
     return FrictionModel(
-        posture.grasp,
+        grasp,
         fr.mu,
         g,
         margin=fr.margin,
@@ -283,22 +343,25 @@ def _over_limits(posture: PostureResult, tm: Any, g: float) -> bool:
     """Whether a joint is over its limit at rest or, with pushes, under any of them."""
     from handpose.tolerances import tol
 
-    u = posture.push_direction
-    states = [np.asarray(posture.forces)]
+    u = _array(posture.push_direction)
+    states = [_array(posture.forces)]
     if posture.friction is not None and posture.friction.push > 0:
-        states += list(_disturbed_model(posture, tm, g).disturbed_forces(u, posture.forces))
+        states += list(_disturbed_model(posture, tm, g).disturbed_forces(u, states[0]))
     return any(bool((np.abs(tm.torques(u, g, f)) > tm.limits * (1 + tol.cone_solve)).any()) for f in states)
 
 
 def _with_hand_capacity(posture: PostureResult, tm: Any, g: float) -> PostureResult:
     """The posture with its push capacity counting the hand's torque limits too."""
-    capacity = _disturbed_model(posture, tm, g).push_capacity(posture.push_direction, posture.forces)
-    friction = dataclasses.replace(posture.friction, push_capacity=capacity)
+    model = _disturbed_model(posture, tm, g)
+    capacity = model.push_capacity(_array(posture.push_direction), _array(posture.forces))
+    friction = dataclasses.replace(_friction(posture), push_capacity=capacity)
     return dataclasses.replace(posture, friction=friction)
 
 
 def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
-    given = None if scene.posture is None else tuple(math.radians(a) for a in scene.posture)
+    given = (
+        None if scene.posture is None else (math.radians(scene.posture[0]), math.radians(scene.posture[1]))
+    )
     if scene.mu is not None:
         from handpose.friction.model import friction_result
 
@@ -344,7 +407,7 @@ def planning_response(scene: Scene) -> str:
     return check_response(scene.response, scene.hand)
 
 
-def _hand_spec(name: str | None) -> str | None:
+def check_hand(name: str | None) -> str | None:
     """Return the hand's name (checked to exist) or None for 'none'."""
     if name is None or name == "none":
         return None

@@ -12,7 +12,7 @@ import trimesh
 from handpose.inputs import DEFAULT_MARGIN, DEFAULT_PUSH
 from handpose.io.scene import Scene
 from handpose.pipeline import solve
-from handpose.planning.planner import hand_reach, plan
+from handpose.planning.planner import plan
 from tests.conftest import run_cli
 
 
@@ -172,19 +172,6 @@ def test_an_object_the_hand_cannot_span_exits_3_naming_the_size(tmp_path, extent
     assert word in r.stderr and " mm" in r.stderr and r.stderr.count("\n") <= 2
     doc = json.loads(out.read_text())
     assert doc["grasps"] == [] and word in doc["reason"]
-
-
-def test_the_hand_reach_comes_from_its_model():
-    """The Allegro's opposing aperture and spacing ranges are plausible and below its chain span."""
-    reach = hand_reach("allegro_right")
-    lo, hi = reach.aperture
-    assert 0.02 < lo < hi < 0.25
-    s_lo, s_hi = reach.spacing
-    assert 2 * reach.tip_radius <= s_lo < s_hi < 0.2
-    from handpose.hand.ik import chain_span
-    from handpose.hand.model import load_hand
-
-    assert hi <= chain_span(load_hand("allegro_right"))
 
 
 @pytest.mark.parametrize(
@@ -347,56 +334,6 @@ def test_a_ring_is_planned_on_its_real_surface(tmp_path):
         assert np.all(np.einsum("ij,ij->i", ring.face_normals[tri], sol.contacts.normals) > 0.5)
 
 
-def test_a_fingertip_fits_a_slot_only_when_it_is_narrower():
-    """A contact on the floor of a 10 mm slot: a 4 mm tip fits, a 12 mm one would cut into the walls."""
-    from handpose.geometry.objects import object_from_mesh
-    from handpose.planning.planner import _TipFit
-
-    base = trimesh.creation.box(extents=(0.06, 0.04, 0.02))
-    walls = [trimesh.creation.box(extents=(0.025, 0.04, 0.03)) for _ in range(2)]
-    walls[0].apply_translation([-0.0175, 0, 0.025])
-    walls[1].apply_translation([0.0175, 0, 0.025])
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obj = object_from_mesh(trimesh.util.concatenate([base, *walls]), mass=0.1)
-    floor = np.array([[0.0, 0.0, 0.01]])
-    up = np.array([[0.0, 0.0, 1.0]])
-    assert _TipFit(obj, 0.004)(floor, up)
-    assert not _TipFit(obj, 0.012)(floor, up)
-    side = np.array([[0.03, 0.0, 0.0]])  # the outer wall: any tip fits
-    assert _TipFit(obj, 0.012)(side, np.array([[1.0, 0.0, 0.0]]))
-
-
-def test_rays_leave_the_object_through_touching_pieces_and_across_gaps():
-    """Two cubes that touch: a ray leaves through the far cube; across a ring's hole, the far wall
-    when the near one is closer than the hand can close.
-    """
-    import warnings
-
-    from handpose.geometry.objects import object_from_mesh
-    from handpose.planning.planner import _Surface
-
-    a = trimesh.creation.box(extents=(0.04, 0.04, 0.04))
-    b = a.copy()
-    a.apply_translation([-0.02, 0, 0])
-    b.apply_translation([0.02, 0, 0])  # they share the face x = 0
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cubes = object_from_mesh(trimesh.util.concatenate([a, b]), mass=0.1)
-        ring = object_from_mesh(trimesh.creation.annulus(r_min=0.02, r_max=0.035, height=0.05), mass=0.1)
-    start, inward = np.array([[-0.04 + 1e-7, 0.005, 0.003]]), np.array([[1.0, 0.0, 0.0]])
-    q, n = _Surface(cubes).exit(start, inward)
-    np.testing.assert_allclose(q, [[0.04, 0.005, 0.003]], atol=1e-12)
-    np.testing.assert_allclose(n, [[1.0, 0.0, 0.0]], atol=1e-12)
-    start = np.array([[-0.035 + 1e-7, 0.0, 0.0]])
-    near, _ = _Surface(ring).exit(start, inward)
-    far, n = _Surface(ring).exit(start, inward, least=0.03)
-    assert near[0, 0] == pytest.approx(-0.02, abs=1e-3)  # the wall's inner face
-    assert far[0, 0] == pytest.approx(0.035, abs=1e-3) and n[0, 0] > 0.9  # the far outer wall
-
-
 def test_the_too_large_reason_names_the_objects_width_in_its_scaled_size(tmp_path):
     """A 1 m cube at --scale 0.5 is 500 mm across where the thumb opposes the fingers, not 0.4 mm.
 
@@ -490,18 +427,3 @@ def test_a_plan_with_no_grasp_says_that_it_wrote_no_page(tmp_path):
     r = run_cli("plan", "--object", "box", "--mu", "0", "--html", str(page))
     assert r.returncode == 3 and not page.exists()
     assert f"warning: no page written to '{page}': the plan holds no grasp to show" in r.stderr
-
-
-def test_the_sampler_casts_rays_in_blocks_with_the_answer_of_one(monkeypatch):
-    """Ray exits in blocks of EXIT_BLOCK ray-facet pairs (memory bounded) equal the one-block answer."""
-    import handpose.planning.planner as planner
-    from handpose.geometry.objects import load_object
-
-    surface = planner._Surface(load_object("egg"))
-    rng = np.random.default_rng(3)
-    p, n = surface.sample(rng, 500)
-    whole = surface.exit(p, -n)
-    monkeypatch.setattr(planner, "EXIT_BLOCK", 7 * len(surface.normals))  # 7 rays a block
-    blocked = surface.exit(p, -n)
-    np.testing.assert_allclose(blocked[0], whole[0], rtol=0, atol=1e-15)
-    np.testing.assert_array_equal(blocked[1], whole[1])

@@ -1,33 +1,39 @@
 """Choose the grasp: contact sets sampled on the surface, ranked by their friction optimum.
 
-``plan`` answers "how should this object be held" from a mesh alone. Stages:
+``plan`` answers "how should this object be held" from a mesh alone. A :class:`Planner`
+runs the stages on one table of candidates (:class:`Candidates`):
 
 1. **Sample** contact sets the hand could make, on the surface the object's ``surface``
-   model touches (the real mesh, or the hull). With a hand: the thumb on a point drawn
-   uniformly over that surface's area, the two fingers opposite it (antipodal style: the exit
-   point of a ray from the thumb along its inward normal, tilted within the friction cone;
-   on the real mesh, where the ray leaves the object, across a gap when the near exit is
-   closer than the hand closes), on the real mesh only where a fingertip fits and rests,
-   side by side along a random tangent, at a spacing the index and middle fingers can
-   take; the thumb-to-fingers aperture and the spacing ranges come from the hand model
-   (:func:`hand_reach`: its fingers' reachable opposing configurations), not from
-   constants. Without a hand: the same opposition with a spacing relative to the object's
-   size, and a share of fully random triples (point fingers need no opposition).
-2. **Screen** every candidate at once: the least cost over a coarse set of postures, one
-   batched cone program for all (:func:`handpose.friction.model.least_costs`); candidates that
-   hold at no coarse posture are dropped.
-3. **Exact** global posture optimization, best screened first, for every candidate whose
-   screened cost is within ``EXACT_WITHIN`` of the best exact cost so far (the screen is
-   an upper bound of each candidate's optimum, a few per cent above it).
+   model touches (the real mesh, or the hull; :class:`handpose.geometry.surface.Surface`).
+   With a hand: the thumb on a point drawn uniformly over that surface's area, the two
+   fingers opposite it (antipodal style: the exit point of a ray from the thumb along its
+   inward normal, tilted within the friction cone; on the real mesh, where the ray leaves
+   the object, across a gap when the near exit is closer than the hand closes), on the
+   real mesh only where a fingertip fits and rests, side by side along a random tangent,
+   at a spacing the index and middle fingers can take; the thumb-to-fingers aperture and
+   the spacing ranges come from the hand model (:func:`handpose.hand.reach.hand_reach`),
+   not from constants. Without a hand: the same opposition with a spacing relative to the
+   object's size, and a share of fully random triples (point fingers need no opposition).
+2. **Screen** every candidate at once: the contacts projected in one batched query
+   (:meth:`handpose.geometry.surface.Surface.project`), then the least cost over a coarse
+   set of postures, one batched cone program for all
+   (:func:`handpose.friction.model.least_costs`); candidates that hold at no coarse
+   posture are dropped.
+3. **Exact** global posture optimization (the pipeline up to the posture,
+   :func:`handpose.pipeline.solve_contacts`), best screened first, for the candidates
+   whose screened cost is within ``EXACT_WITHIN`` of the best exact cost so far (the screen
+   is an upper bound of each candidate's optimum, a few per cent above it), at most a
+   budget of them.
 4. **Refine around the best**: in rounds of ever smaller moves, the best exact candidates
-   are perturbed locally, screened and optimized exactly too (candidates are spent where
-   they pay).
-5. **Realize**: each exactly ranked candidate is solved by the same pipeline as
-   ``handpose solve`` of its contacts (posture, hand IK, joint torques, torque-limited
-   posture), best first, until ``top`` of them hold with the planning margins (links,
-   fingers, fingertip errors and pads kept a stated distance from each limit, see
-   :meth:`handpose.hand.ik.HandResult.margin_reason`); with ``check``, each is simulated and
-   those that do not hold are dropped.
+   are perturbed locally; only the new candidates are screened and optimized exactly.
+5. **Realize**: the hand is put on the exactly ranked candidates (IK, joint torques,
+   torque-limited posture: :func:`handpose.pipeline.add_hand`, so each grasp is what
+   ``handpose solve`` of its contacts gives), best first, until ``top`` of them hold with
+   the planning margins (links, fingers, fingertip errors and pads kept a stated distance
+   from each limit, see :meth:`handpose.hand.ik.HandResult.margin_reason`) and no further
+   candidate can enter the top (a candidate's cost with the hand is at least its cost
+   without: the hand adds constraints); with ``check``, each is simulated and those that
+   do not hold are dropped.
 
 Deterministic: the same input and seed give the same plan, byte for byte.
 """
@@ -35,19 +41,22 @@ Deterministic: the same input and seed give the same plan, byte for byte.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from handpose._util import FRICTIONLESS_NOTE, frictionless, mu_text
-from handpose.exceptions import InputError
+from handpose.core.contacts import ContactSet, check_contact_geometry, contact_frame
+from handpose.core.grasp import Grasp, build_grasp
+from handpose.exceptions import HandposeError, InputError
 from handpose.geometry.objects import RigidObject
+from handpose.geometry.surface import Surface, TipFit
+from handpose.hand.reach import Reach, hand_reach
 from handpose.inputs import (
     DEFAULT_CANDIDATES,
     DEFAULT_MU,
@@ -57,14 +66,26 @@ from handpose.inputs import (
     default_candidates,
 )
 from handpose.io.scene import Scene
+from handpose.pipeline import (
+    POINT_FINGER_RADIUS,
+    Solution,
+    add_hand,
+    check_scene,
+    planning_margins,
+    planning_response,
+    solve_contacts,
+)
 from handpose.tolerances import tol
 
-# its API, and three names re-exported from inputs.py
+# its API, and names re-exported from inputs.py and hand.reach
 __all__ = [
     "DEFAULT_CANDIDATES",
     "DEFAULT_TOP",
+    "Candidates",
     "Plan",
+    "Planner",
     "Reach",
+    "candidate_grasp",
     "default_candidates",
     "hand_reach",
     "plan",
@@ -76,92 +97,19 @@ CLUSTER_SHARE = 0.2  # ... three fingers on one side (resting on them) ...; the 
 LOCAL_SEEDS = 6  # best exact candidates refined locally ...
 LOCAL_SHARE = 0.3  # ... with this share of the candidate budget ...
 LOCAL_STEPS = (0.1, 0.04, 0.015)  # [object sizes] ... in rounds moving the contacts this far
-LOCAL_EXACT = 1 / 64  # exact optimizations per round at most, a share of the candidates
-EXACT_WITHIN = 1.2  # exact optimization for screened costs up to this x the best exact one
-MAX_EXACT = 1 / 16  # exact optimizations of the first screen at most, a share of the candidates
-MIN_EXACT = 24  # ... and at least this many
+EXACT_WITHIN = 1.1  # exact optimization for screened costs up to this x the best exact one
+MAX_EXACT = 1 / 64  # exact optimizations of the first screen at most, a share of the candidates ...
+MIN_EXACT = 8  # ... and at least this many
+LOCAL_EXACT = 1 / 200  # exact optimizations per refinement round at most, a share of the candidates ...
+MIN_LOCAL_EXACT = 2  # ... and at least this many
+MAX_REALIZE = 4  # with a hand: realizations at most this many times top, + LOCAL_SEEDS
 POINT_SPACING = (0.15, 0.6)  # [object sizes] finger spacing without a hand
-REACH_SAMPLES = 4000  # finger configurations sampled to find a hand's reach
-REACH_PERCENTILES = (2.0, 98.0)  # of the opposing configurations' apertures and spacings
-SPACING_SLACK = 0.002  # [m] index and middle tips stay this much farther apart than touching
 PROGRESS_EVERY = 0.25  # [s] between progress reports
-EXIT_TIE = 1e-6  # [object sizes] ray crossings this close count as one (touching pieces)
-PATCH = 0.25  # [tip radii] on the real surface, a pad rests on the surface this far around its contact ...
-PATCH_ANGLE = math.radians(35.0)  # ... whose normals are within this of the contact's (not a rim or an edge)
 COST_TIE = 1e-3  # grasps whose costs are within this share of each other: the larger push capacity first
 # candidates per batched screen: memory is bounded by it, not by the candidate count (the
 # default counts fit in one chunk, as one batch)
 SCREEN_CHUNK = 1024
-EXIT_BLOCK = 1 << 21  # ray-facet pairs per block of the sampler's ray casting (16 MB per array)
-
-
-@dataclass(frozen=True)
-class Reach:
-    """What a hand's thumb and two fingers can span when they oppose each other.
-
-    Attributes:
-        aperture: (lo, hi) distance from the thumb's tip centre to the midpoint of the
-            index and middle tip centres [m].
-        spacing: (lo, hi) distance between the index and middle tip centres [m].
-        tip_radius: fingertip radius [m].
-    """
-
-    aperture: tuple[float, float]
-    spacing: tuple[float, float]
-    tip_radius: float
-
-    @property
-    def width(self) -> tuple[float, float]:
-        """(lo, hi) object widths between the thumb's and the fingers' contacts [m]."""
-        return self.aperture[0] - 2 * self.tip_radius, self.aperture[1] - 2 * self.tip_radius
-
-
-@functools.lru_cache(maxsize=8)
-def _reach(path: Path) -> Reach:
-    import pinocchio as pin
-
-    from handpose.hand.model import load_hand
-
-    hand = load_hand(path)
-    model, data = hand.model, hand.model.createData()
-    rng = np.random.default_rng(0)  # the hand's reach does not depend on the plan's seed
-    joints = [j for f in ("thumb", "index", "middle") for j in hand.spec.fingers[f].joints]
-    rows = [hand.idx_q[j] for j in joints]
-    lo, hi = hand.lower[rows], hand.upper[rows]
-    pad = hand.spec.pad_axis
-    apertures, spacings = [], []
-    q = hand.neutral()
-    for _ in range(REACH_SAMPLES):
-        q[rows] = rng.uniform(lo, hi)
-        pin.forwardKinematics(model, data, q)
-        pin.updateFramePlacements(model, data)
-        P, R = hand.grasp_tips(data)
-        pads = R @ pad
-        mid = 0.5 * (P[1] + P[2])
-        v = mid - P[0]
-        dist = float(np.linalg.norm(v))
-        v /= dist
-        # opposing: the thumb's pad faces the fingers' pads, and each faces the other side
-        if min(-pads[0] @ pads[1], -pads[0] @ pads[2], pads[0] @ v, -pads[1] @ v, -pads[2] @ v) > 0.5:
-            apertures.append(dist)
-            spacings.append(float(np.linalg.norm(P[1] - P[2])))
-    r = hand.spec.tip_radius
-    a = np.percentile(apertures, REACH_PERCENTILES)
-    s = np.percentile(spacings, REACH_PERCENTILES)
-    return Reach((float(a[0]), float(a[1])), (max(float(s[0]), 2 * r + SPACING_SLACK), float(s[1])), r)
-
-
-def hand_reach(name: str | Path) -> Reach:
-    """The reach of a hand (cached): sampled opposing configurations of its fingers.
-
-    Finger joint angles are drawn uniformly within their limits (a fixed seed); a
-    configuration opposes when the thumb's pad faces the index and middle pads across the
-    gap between them. The 2nd and 98th percentiles of those configurations' apertures and
-    spacings are the ranges.
-    """
-    from handpose.hand.model import hand_path
-
-    return _reach(hand_path(name))
+STAGES = ("sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held")
 
 
 @dataclass(frozen=True)
@@ -208,118 +156,53 @@ class Plan:
         return plan_dict(self)
 
 
-class _Surface:
-    """Area-uniform points on the touched surface (hull or real mesh) and ray exits through it."""
+@dataclass
+class Candidates:
+    """The planner's table: one row per screened contact set, in the order they were screened.
 
-    def __init__(self, obj: RigidObject):
-        self.on_hull = obj.on_hull
-        self.size = obj.size
-        if self.on_hull:
-            hull = obj.hull
-            self.vertices = np.asarray(hull.vertices)
-            self.faces = np.asarray(hull.faces)
-            self.normals = np.asarray(hull.face_normals)
-            self.offsets = np.einsum("ij,ij->i", self.normals, self.vertices[self.faces[:, 0]])
-            area = np.asarray(hull.area_faces)
-        else:  # the real surface: its faces with an area, their outward normals
-            import trimesh
+    Attributes:
+        points: (n, 3, 3) the contact points as sampled [m].
+        positions: (n, 3, 3) the same on the touched surface (the screen's projection) [m].
+        screened: (n,) least cost over the screen's postures [N^2]; inf: none holds.
+        exact: (n,) the exact optimum's cost [N^2]; NaN: not optimized, inf: no posture holds.
+        round: (n,) 0 for the first samples, r for the r-th refinement round.
+    """
 
-            geometry = obj.mesh_geometry
-            self.vertices, self.faces = geometry.vertices, geometry.faces
-            self.normals = np.asarray(obj.touched_normals)
-            tri = geometry.triangles
-            area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-            self.mesh = trimesh.Trimesh(self.vertices, self.faces, process=False)
-        self.cdf = np.cumsum(area) / area.sum()
+    points: np.ndarray = field(default_factory=lambda: np.empty((0, 3, 3)))
+    positions: np.ndarray = field(default_factory=lambda: np.empty((0, 3, 3)))
+    screened: np.ndarray = field(default_factory=lambda: np.empty(0))
+    exact: np.ndarray = field(default_factory=lambda: np.empty(0))
+    round: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
 
-    def sample(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """(points (k, 3), their facets' normals (k, 3)), uniform over the area."""
-        f = np.minimum(np.searchsorted(self.cdf, rng.random(k)), len(self.faces) - 1)
-        a, b = rng.random(k), rng.random(k)
-        flip = a + b > 1
-        a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
-        tri = self.vertices[self.faces[f]]
-        p = tri[:, 0] + a[:, None] * (tri[:, 1] - tri[:, 0]) + b[:, None] * (tri[:, 2] - tri[:, 0])
-        return p, self.normals[f]
+    def __len__(self) -> int:
+        return len(self.screened)
 
-    def exit(self, p: np.ndarray, d: np.ndarray, least: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """(exit points, their facets' normals) of rays p + t d (d unit) leaving the surface.
+    def extend(self, points: np.ndarray, positions: np.ndarray, screened: np.ndarray, round_: int) -> range:
+        """Append screened rows; return their indices."""
+        first = len(self)
+        self.points = np.concatenate([self.points, np.reshape(points, (-1, 3, 3))])
+        self.positions = np.concatenate([self.positions, np.reshape(positions, (-1, 3, 3))])
+        self.screened = np.concatenate([self.screened, np.asarray(screened, dtype=float)])
+        self.exact = np.concatenate([self.exact, np.full(len(screened), math.nan)])
+        self.round = np.concatenate([self.round, np.full(len(screened), round_, dtype=np.int64)])
+        return range(first, len(self))
 
-        On the real mesh the ray leaves the object where it leaves the material it started
-        in (not the hull); of the places it leaves the object (across a hole or a gap it
-        enters and leaves again) the first at least ``least`` [m] away, else the farthest.
-        A ray that never leaves (an open mesh) gives NaN. On the hull, rays go in blocks of
-        at most ``EXIT_BLOCK`` ray-facet pairs: memory is bounded by it, not by the number
-        of rays (each ray's answer does not depend on the block).
-        """
-        if not self.on_hull:
-            return self._exit_mesh(p, d, least)
-        rows = max(1, EXIT_BLOCK // len(self.normals))
-        j = np.empty(len(p), dtype=np.int64)
-        tj = np.empty(len(p))
-        for start in range(0, len(p), rows):
-            block = slice(start, start + rows)
-            rate = d[block] @ self.normals.T  # (rows, F)
-            room = self.offsets[None] - p[block] @ self.normals.T
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = np.where(rate > tol.ray_exit, room / rate, np.inf)
-            j[block] = np.argmin(t, axis=1)
-            tj[block] = t[np.arange(len(t)), j[block]]
-        return p + tj[:, None] * d, self.normals[j]
+    def by_screened(self, rows: range) -> list[int]:
+        """The rows that hold at some screened posture, least screened cost first (ties: row order)."""
+        idx = np.array(rows, dtype=np.int64)
+        idx = idx[np.isfinite(self.screened[idx])]
+        return idx[np.argsort(self.screened[idx], kind="stable")].tolist()
 
-    def _exit_mesh(self, p: np.ndarray, d: np.ndarray, least: float) -> tuple[np.ndarray, np.ndarray]:
-        """Ray exits through the real mesh, counting the closed pieces the ray is inside.
+    def by_exact(self) -> list[int]:
+        """The rows with a finite exact cost, least first (ties: row order)."""
+        idx = np.flatnonzero(np.isfinite(self.exact))
+        return idx[np.argsort(self.exact[idx], kind="stable")].tolist()
 
-        The ray starts inside one piece (depth 1); each surface it crosses leaves a piece
-        (its outward normal along the ray) or enters one; crossings within
-        ``EXIT_TIE * size`` of each other count together (two pieces that touch), and the
-        ray leaves the object where the depth reaches 0.
-        """
-        from trimesh.ray.ray_triangle import ray_triangle_id
-
-        points, normals = np.full_like(p, np.nan), np.full_like(p, np.nan)
-        tri, ray, where = ray_triangle_id(  # every hit (trimesh's intersectors merge coincident ones)
-            self.mesh.triangles, p, d, triangles_normal=self.mesh.face_normals, tree=self.mesh.triangles_tree
-        )
-        if not len(ray):
-            return points, normals
-        step = np.where(np.einsum("ij,ij->i", self.normals[tri], d[ray]) > 0, -1, 1)
-        # a ray through an edge or a vertex hits each face there: one crossing per direction
-        key = np.column_stack([ray, step, np.round(where / (EXIT_TIE * self.size))])
-        _, once = np.unique(key, axis=0, return_index=True)
-        tri, ray, where, step = tri[once], ray[once], where[once], step[once]
-        t = np.einsum("ij,ij->i", where - p[ray], d[ray])
-        order = np.lexsort((t, ray))
-        tie = EXIT_TIE * self.size
-        for r in np.unique(ray):
-            hits = order[ray[order] == r]
-            hits = hits[t[hits] > 0]
-            depth, k = 1, 0
-            while k < len(hits):
-                group = hits[(t[hits] >= t[hits[k]]) & (t[hits] <= t[hits[k]] + tie)]
-                depth = depth + int(step[group].sum())
-                if depth <= 0:  # out: an exit (the ray may enter again across a gap)
-                    last = group[np.argmax(t[group])]
-                    points[r], normals[r] = where[last], self.normals[tri[last]]
-                    if t[last] >= least:
-                        break
-                    depth = 0
-                k += len(group)
-        return points, normals
-
-
-def _tangent(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Random unit vectors orthogonal to each row of n."""
-    r = rng.normal(size=n.shape)
-    r -= np.einsum("ij,ij->i", r, n)[:, None] * n
-    return r / np.linalg.norm(r, axis=1, keepdims=True)
-
-
-def _tilt(d: np.ndarray, angle: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Directions d tilted by the given angles towards random perpendicular directions."""
-    t = _tangent(d, rng)
-    out = d * np.cos(angle)[:, None] + t * np.sin(angle)[:, None]
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
+    @property
+    def best_exact(self) -> float:
+        """The least exact cost so far [N^2] (inf: none)."""
+        finite = self.exact[np.isfinite(self.exact)]
+        return float(finite.min()) if len(finite) else math.inf
 
 
 @dataclass
@@ -328,92 +211,6 @@ class _Sampled:
     too_small: int = 0
     too_large: int = 0
     widths: list[np.ndarray] = field(default_factory=list)  # of every opposed sample [m]
-
-
-def _opposed(
-    surface: _Surface,
-    k: int,
-    rng: np.random.Generator,
-    reach: Reach | None,
-    size: float,
-    cone: float,
-    out: _Sampled,
-) -> None:
-    """Thumb on the surface, two fingers side by side opposite it (see the module docstring)."""
-    p, n = surface.sample(rng, k)
-    d = _tilt(-n, cone * np.sqrt(rng.random(k)), rng)  # within the (planned) friction cone
-    lo, hi = reach.width if reach is not None else (0.0, math.inf)
-    q, nq = surface.exit(p - (1e-9 if surface.on_hull else 1e-6) * size * n, d, lo)
-    width = np.linalg.norm(q - p, axis=1)
-    if reach is not None:
-        spacing = rng.uniform(*reach.spacing, size=k)
-    else:
-        spacing = rng.uniform(*POINT_SPACING, size=k) * size
-    t = _tangent(np.where(np.isfinite(nq), nq, n), rng)
-    out.widths.append(width[np.isfinite(width)])
-    for i in range(k):
-        if not math.isfinite(width[i]):  # the ray left through a hole of an open mesh
-            continue
-        if width[i] < lo:
-            out.too_small += 1
-            continue
-        if width[i] > hi:
-            out.too_large += 1
-            continue
-        half = 0.5 * spacing[i] * t[i]
-        out.points.append(np.array([p[i], q[i] + half, q[i] - half]))
-
-
-def _random(surface: _Surface, k: int, rng: np.random.Generator, out: _Sampled) -> None:
-    """Three points uniform over the area (no structure: what a plain random search tries)."""
-    p, _ = surface.sample(rng, 3 * k)
-    out.points.extend(p.reshape(k, 3, 3))
-
-
-def _clustered(
-    surface: _Surface, k: int, rng: np.random.Generator, spread: tuple[float, float], out: _Sampled
-) -> None:
-    """Three fingers on one side, spread around a point (the object resting on them, a tray).
-
-    The second and third contacts are moved from the first along tangents at least 60 deg
-    apart, by distances within ``spread`` [m], then projected onto the hull.
-    """
-    p, n = surface.sample(rng, k)
-    t1 = _tangent(n, rng)
-    t2 = np.cross(n, t1)
-    a = rng.uniform(math.pi / 3, math.pi, k)
-    t3 = t1 * np.cos(a)[:, None] + t2 * np.sin(a)[:, None]
-    d1, d2 = rng.uniform(*spread, size=k), rng.uniform(*spread, size=k)
-    out.points.extend(np.stack([p, p + d1[:, None] * t1, p + d2[:, None] * t3], axis=1))
-
-
-def _local(best: list[np.ndarray], k: int, rng: np.random.Generator, step: float) -> list[np.ndarray]:
-    """The k perturbations of the best contact sets: each contact moved by ~step [m], then projected."""
-    out = []
-    for i in range(k):
-        base = best[i % len(best)]
-        out.append(base + rng.normal(scale=step / math.sqrt(3), size=base.shape))
-    return out
-
-
-def _size_reason(obj: RigidObject, reach: Reach, sampled: _Sampled, hand: str) -> str:
-    """Why no sampled contact set fits the hand, naming the sizes measured."""
-    lo, hi = reach.width
-    widths = np.concatenate(sampled.widths) if sampled.widths else np.array([obj.size])
-    fit = int(np.count_nonzero((widths >= lo) & (widths <= hi)))
-    measured = (
-        f"where the thumb would oppose the fingers it is {np.median(widths) * 1000:.3g} mm across "
-        f"(the median of {len(widths)} sampled thumb positions; {fit} of them fit)"
-    )
-    if sampled.too_small >= sampled.too_large:
-        return (
-            f"the object is too small for hand '{hand}': {measured}, and the fingers close to no less than "
-            f"{lo * 1000:.3g} mm between the pads (object {obj.size * 1000:.3g} mm in size)"
-        )
-    return (
-        f"the object is too large for hand '{hand}': {measured}, and the fingers open to no more than "
-        f"{hi * 1000:.3g} mm between the pads (object {obj.size * 1000:.3g} mm in size)"
-    )
 
 
 def plan(
@@ -444,251 +241,504 @@ def plan(
         HandposeError: bad input (mesh, values, unknown hand); InputError for a bad top,
             candidates or seed.
     """
-    from handpose.core.grasp import build_grasp
-    from handpose.friction.model import FrictionModel, fibonacci_sphere, least_costs, optimize_posture
-    from handpose.geometry.objects import load_object
-    from handpose.pipeline import (
-        POINT_FINGER_RADIUS,
-        check_scene,
-        planning_margins,
-        planning_response,
-        solve_object,
-    )
-    from handpose.pipeline import check as run_check
+    return Planner(scene, top, candidates, seed, check=check, progress=progress).run()
 
-    top, candidates, seed = check_plan_counts(
-        DEFAULT_TOP if top is None else top,
-        default_candidates(scene.hand) if candidates is None else candidates,
-        DEFAULT_SEED if seed is None else seed,
-    )
-    if scene.object is None:
-        raise InputError("no object given: pass --object NAME|PATH or set 'object' in the scene")
-    scene = dataclasses.replace(
-        scene, mu=DEFAULT_MU if scene.mu is None else scene.mu, contacts=None, posture=None
-    )
-    check_scene(scene)
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    obj = load_object(
-        scene.object, scale=scene.scale, mass=scene.mass, density=scene.density, surface=scene.surface
-    )
-    timings["load"] = time.perf_counter() - t0
-    g = float(scene.gravity)
-    margin, min_normal, push = planning_margins(scene, obj.mass * g)
-    hand = None if scene.hand in (None, "none") else scene.hand
-    settings = {
-        "hand": "none" if hand is None else str(scene.hand),
-        "mu": scene.mu,
-        "margin": margin,
-        "min_normal": min_normal,
-        "push": push,
-        "response": planning_response(scene),
-        "top": top,
-        "candidates": candidates,
-        "seed": seed,
-        "surface": obj.surface,
-    }
-    stages: dict[str, int | None] = dict.fromkeys(
-        ("sampled", "feasible", "exact", "reachable", "torque_ok", "checked", "held"), 0
-    )
-    counts: dict[str, int] = dict.fromkeys(("sampled", "exact", "checked", "held"), 0)
-    notes: list[str] = []
-    shortfall: list[str] = []  # why fewer candidates than asked for were sampled
-    reporter = _Progress(progress)
-    rng = np.random.default_rng(seed)
-    surface = _Surface(obj)
-    reach = hand_reach(hand) if hand is not None else None
-    tip = reach.tip_radius if reach is not None else POINT_FINGER_RADIUS
-    fits = None if obj.on_hull else _TipFit(obj, tip)
-    cone = math.atan(float(np.min(np.atleast_1d(scene.mu))) / margin)
 
-    # 1. sample
-    t = time.perf_counter()
-    first = candidates - int(LOCAL_SHARE * candidates) if candidates > 2 * LOCAL_SEEDS else candidates
-    sampled = _Sampled()
-    spread = (
-        (reach.spacing[0], reach.aperture[1]) if reach is not None else (np.array(POINT_SPACING) * obj.size)
-    )
-    _random(surface, int(RANDOM_SHARE * first), rng, sampled)
-    _clustered(surface, int(CLUSTER_SHARE * first), rng, tuple(spread), sampled)
-    attempts = 0
-    while len(sampled.points) < first and attempts < 20:  # the aperture rejects some
-        _opposed(surface, 2 * (first - len(sampled.points)), rng, reach, obj.size, cone, sampled)
-        attempts += 1
-    points = sampled.points[:first]
-    timings["sample"] = time.perf_counter() - t
-    if len(points) < first and reach is not None:
-        shortfall.append(
-            f"the fingers' span ({reach.width[0] * 1000:.3g} to {reach.width[1] * 1000:.3g} mm) fits too few "
-            f"of the thumb positions tried ({sampled.too_small} too narrow, {sampled.too_large} too wide), so "
-            f"{first - len(points)} of the first {first} were not drawn"
+class Planner:
+    """One plan's stages (sample, screen, exact, refine, realize, check) on one candidate table.
+
+    Built from the request (checked, the object loaded); :meth:`run` runs the stages once.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        top: int | None = None,
+        candidates: int | None = None,
+        seed: int | None = None,
+        *,
+        check: bool = False,
+        progress: Callable[[str, int, int], None] | None = None,
+    ):
+        from handpose.geometry.objects import load_object
+
+        self.top, self.candidates, self.seed = check_plan_counts(
+            DEFAULT_TOP if top is None else top,
+            default_candidates(scene.hand) if candidates is None else candidates,
+            DEFAULT_SEED if seed is None else seed,
         )
-    if not points:
-        reason = _size_reason(obj, reach, sampled, settings["hand"]) if reach is not None else "no candidate"
-        if hand is None:
-            stages["reachable"] = stages["torque_ok"] = None
-        notes.append(f"none of the {candidates} candidates was sampled: " + "; ".join(shortfall or [reason]))
-        return Plan(scene, obj, settings, stages, (), reason, timings, notes=tuple(notes))
+        if scene.object is None:
+            raise InputError("no object given: pass --object NAME|PATH or set 'object' in the scene")
+        self.scene = dataclasses.replace(
+            scene, mu=DEFAULT_MU if scene.mu is None else scene.mu, contacts=None, posture=None
+        )
+        check_scene(self.scene)
+        self.check = check
+        self.timings: dict[str, float] = {}
+        t = time.perf_counter()
+        self.obj = load_object(
+            scene.object, scale=scene.scale, mass=scene.mass, density=scene.density, surface=scene.surface
+        )
+        self.timings["load"] = time.perf_counter() - t
+        self.g = float(self.scene.gravity)
+        self.margin, self.min_normal, self.push = planning_margins(self.scene, self.obj.mass * self.g)
+        self.hand = None if scene.hand in (None, "none") else str(scene.hand)
+        self.settings: dict[str, Any] = {
+            "hand": "none" if self.hand is None else self.hand,
+            "mu": self.scene.mu,
+            "margin": self.margin,
+            "min_normal": self.min_normal,
+            "push": self.push,
+            "response": planning_response(self.scene),
+            "top": self.top,
+            "candidates": self.candidates,
+            "seed": self.seed,
+            "surface": self.obj.surface,
+        }
+        self.mu = float(np.min(np.atleast_1d(np.asarray(self.scene.mu, dtype=float))))
+        self.reach = hand_reach(self.hand) if self.hand is not None else None
+        tip = self.reach.tip_radius if self.reach is not None else POINT_FINGER_RADIUS
+        self.fits = None if self.obj.on_hull else TipFit(self.obj, tip)
+        self.surface = Surface(self.obj)
+        self.rng = np.random.default_rng(self.seed)
+        self.table = Candidates()
+        self.sampled = _Sampled()
+        self.solutions: dict[int, Solution] = {}  # row -> the pipeline's solution (the hand's once realized)
+        self.counts = dict.fromkeys(("sampled", "exact", "checked", "held"), 0)
+        self.notes: list[str] = []
+        self.shortfall: list[str] = []  # why fewer candidates than asked for were sampled
+        self.report = _Progress(progress)
 
-    # 2. screen (and 3. refine around the best)
-    t = time.perf_counter()
-    U = fibonacci_sphere(COARSE_DIRECTIONS)
-    pool: list[Any] = []  # (screened cost, order, sampled points (3, 3), contacts on the hull (3, 3))
+    # ---- the stages ----
+    def run(self) -> Plan:
+        """Sample, screen, optimize, refine, realize (and check): the plan."""
+        first = self.first_count()
+        t = time.perf_counter()
+        points = self.sample(first)
+        self.timings["sample"] = time.perf_counter() - t
+        if not len(points):
+            return self.unsampled()
+        t = time.perf_counter()
+        self.timings["exact"] = 0.0
+        rows = self.screen(points, 0)
+        self.optimize(rows, max(MIN_EXACT, int(MAX_EXACT * self.candidates)))
+        self.refine(first)
+        self.timings["screen"] = time.perf_counter() - t - self.timings["exact"]
+        t = time.perf_counter()
+        grasps = rank(self.realize())[: self.top]
+        self.timings["realize"] = time.perf_counter() - t
+        if self.check and grasps:
+            t = time.perf_counter()
+            grasps = self.simulate(grasps)
+            self.timings["check"] = time.perf_counter() - t
+        return self.result(rank(grasps))
 
-    def screen(batch: list[np.ndarray]) -> None:
-        """Screen in chunks: a chunk's grasps and models are dropped once its costs are known."""
-        for start in range(0, len(batch), SCREEN_CHUNK):
-            chunk = batch[start : start + SCREEN_CHUNK]
-            models, kept = [], []
-            for p in chunk:
-                grasp = _grasp(obj, p, build_grasp, fits)
-                if grasp is None:
-                    continue
-                kept.append((p, np.asarray(grasp.contacts.positions)))
-                models.append(
-                    FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal, push=push)
-                )
-                reporter("screen", len(pool) + len(models), candidates)
-            counts["sampled"] += len(chunk)
-            if not models:
+    def first_count(self) -> int:
+        """Candidates of the first sample (the rest refine around the best)."""
+        n = self.candidates
+        return n - int(LOCAL_SHARE * n) if n > 2 * LOCAL_SEEDS else n
+
+    def sample(self, first: int) -> np.ndarray:
+        """(k, 3, 3) the first contact sets: random, clustered, then opposed (k <= first)."""
+        reach, size = self.reach, self.obj.size
+        if reach is not None:
+            spread = (reach.spacing[0], reach.aperture[1])
+        else:
+            spread = (POINT_SPACING[0] * size, POINT_SPACING[1] * size)
+        cone = math.atan(self.mu / self.margin)
+        _random(self.surface, int(RANDOM_SHARE * first), self.rng, self.sampled)
+        _clustered(self.surface, int(CLUSTER_SHARE * first), self.rng, spread, self.sampled)
+        attempts = 0
+        while len(self.sampled.points) < first and attempts < 20:  # the aperture rejects some
+            k = 2 * (first - len(self.sampled.points))
+            _opposed(self.surface, k, self.rng, reach, size, cone, self.sampled)
+            attempts += 1
+        points = self.sampled.points[:first]
+        if len(points) < first and reach is not None:
+            self.shortfall.append(
+                f"the fingers' span ({reach.width[0] * 1000:.3g} to {reach.width[1] * 1000:.3g} mm) fits "
+                f"too few of the thumb positions tried ({self.sampled.too_small} too narrow, "
+                f"{self.sampled.too_large} too wide), so {first - len(points)} of the first {first} were not "
+                "drawn"
+            )
+        return np.array(points).reshape(-1, 3, 3)
+
+    def screen(self, points: np.ndarray, round_: int) -> range:
+        """Screen contact sets in chunks of ``SCREEN_CHUNK``; append those with a grasp to the table.
+
+        A chunk's grasps and models are dropped once its costs are known (memory is bounded
+        by the chunk).
+        """
+        import handpose.friction.model as friction_model
+
+        U = friction_model.fibonacci_sphere(COARSE_DIRECTIONS)
+        first = len(self.table)
+        for start in range(0, len(points), SCREEN_CHUNK):
+            chunk = points[start : start + SCREEN_CHUNK]
+            self.counts["sampled"] += len(chunk)
+            kept, positions, models = self.models(chunk)
+            if models:
+                costs, _ = friction_model.least_costs(models, U)
+                self.table.extend(chunk[kept], positions, costs, round_)
+        return range(first, len(self.table))
+
+    def models(self, chunk: np.ndarray) -> tuple[list[int], np.ndarray, list[Any]]:
+        """(rows of the chunk with a usable grasp, their projected contacts, their friction models)."""
+        from handpose.friction.model import FrictionModel
+
+        projection = self.surface.project(chunk.reshape(-1, 3))
+        shape = (len(chunk), 3, 3)
+        positions, normals = projection.positions.reshape(shape), projection.normals.reshape(shape)
+        facets, distances = (
+            projection.facets.reshape(len(chunk), 3),
+            projection.distances.reshape(len(chunk), 3),
+        )
+        near = (distances <= tol.contact_distance * self.obj.size).all(axis=1)
+        kept, models = [], []
+        for i in np.flatnonzero(near):
+            contacts = _contact_set(self.obj, chunk[i], positions[i], normals[i], facets[i], distances[i])
+            grasp = None if contacts is None else _usable_grasp(self.obj, contacts, self.fits)
+            if grasp is None:
                 continue
-            costs, _ = least_costs(models, U)
-            for cost, (p, positions) in zip(costs, kept):
-                pool.append((float(cost), len(pool), p, positions))
+            kept.append(int(i))
+            models.append(
+                FrictionModel(
+                    grasp,
+                    self.scene.mu,
+                    self.g,
+                    margin=self.margin,
+                    min_normal=self.min_normal,
+                    push=self.push,
+                )
+            )
+            self.report("screen", len(self.table) + len(models), self.candidates)
+        return kept, positions[kept], models
 
-    def model_of(k: int) -> Any:
-        """The friction model of pool entry k, built again (the same input gives the same model)."""
-        grasp = _grasp(obj, pool[k][2], build_grasp, fits)
-        return FrictionModel(grasp, scene.mu, g, margin=margin, min_normal=min_normal, push=push)
+    def optimize(self, rows: range, budget: int) -> None:
+        """Exact optimization of the given rows, best screened first, while they may beat the best.
 
-    exact: list[tuple[float, int]] = []  # (exact cost, index into pool)
-    state = {"best": math.inf, "t_exact": 0.0}
-
-    solved: dict[int, Any] = {}  # pool index -> its pipeline solution (hand, torques included)
-
-    def realize(k: int) -> Any:
-        if k not in solved:
-            positions = np.array(pool[k][3])
-            solved[k] = solve_object(obj, dataclasses.replace(scene, contacts=positions))
-        return solved[k]
-
-    def optimize(first_new: int, budget: int) -> None:
-        """Exact optimization of the new pool entries, best screened first, near the best."""
-        t_start = time.perf_counter()
-        for cost, k in sorted((c, k) for c, k, _, _ in pool[first_new:] if math.isfinite(c)):
-            if cost > EXACT_WITHIN * state["best"] or budget <= 0:
+        A row is optimized while its screened cost (an upper bound of its optimum, a few
+        per cent above it) is within ``EXACT_WITHIN`` of the best exact cost so far, and at
+        most ``budget`` rows.
+        """
+        t = time.perf_counter()
+        for k in self.table.by_screened(rows):
+            if budget <= 0 or self.table.screened[k] > EXACT_WITHIN * self.table.best_exact:
                 break
             budget -= 1
-            counts["exact"] += 1
-            reporter("exact", counts["exact"], first_budget)
-            if hand is None:
-                found = optimize_posture(model_of(k))
-                value = float(found.cost) if found.feasible else math.inf
-            else:  # with a hand what counts is what it holds: the whole pipeline, IK included
-                sol = realize(k)
-                value = float(sol.posture.cost) if _kept(sol) else math.inf
-            if math.isfinite(value):
-                exact.append((value, k))
-                state["best"] = min(state["best"], value)
-        state["t_exact"] += time.perf_counter() - t_start
+            self.counts["exact"] += 1
+            self.report("exact", self.counts["exact"], max(MIN_EXACT, int(MAX_EXACT * self.candidates)))
+            sol = self.exact_solution(k)
+            if sol is not None and sol.posture.feasible and sol.posture.cost is not None:
+                self.table.exact[k] = float(sol.posture.cost)
+                self.solutions[k] = sol
+            else:
+                self.table.exact[k] = math.inf
+        self.timings["exact"] += time.perf_counter() - t
 
-    def seeds() -> list[np.ndarray]:
-        """The best exact candidates the hand can hold (all of them without a hand)."""
-        out = []
-        for _, k in sorted(exact)[: 2 * LOCAL_SEEDS]:
-            if hand is None or _kept(realize(k)):
-                out.append(np.asarray(pool[k][3]))
+    def exact_solution(self, k: int) -> Solution | None:
+        """The pipeline up to the posture at row k's contacts (None: its contacts are unusable)."""
+        scene = dataclasses.replace(self.scene, contacts=np.array(self.table.positions[k]))
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # 'touches air' on a concave mesh: judged by the ranking
+                sol = solve_contacts(self.obj, scene)
+        except HandposeError:  # coincident or collinear once projected exactly
+            return None
+        if self.fits is not None and not self.fits(sol.contacts.positions, sol.contacts.normals):
+            return None
+        return sol
+
+    def refine(self, first: int) -> None:
+        """Rounds of ever smaller moves around the best exact candidates (only the new ones screened)."""
+        rest = self.candidates - first
+        if rest <= 0:
+            return
+        for r, step in enumerate(LOCAL_STEPS):
+            per_round = rest // len(LOCAL_STEPS) + (r == 0) * (rest % len(LOCAL_STEPS))
+            best = self.seeds()
+            if not best:
+                self.shortfall.append(f"the rest refine around the best grasps, and {self.why_no_seed()}")
+                return
+            if per_round <= 0:
+                return
+            rows = self.screen(_local(best, per_round, self.rng, step * self.obj.size), r + 1)
+            self.optimize(rows, max(MIN_LOCAL_EXACT, int(LOCAL_EXACT * self.candidates)))
+
+    def seeds(self) -> list[np.ndarray]:
+        """The best exact candidates (on the touched surface), none the hand is known not to hold.
+
+        With a hand, at least the best of them is realized: the refinement starts from a
+        grasp the hand holds (the others are realized later, if they rank).
+        """
+        out, held = [], self.hand is None
+        for k in self.table.by_exact():
+            sol = self.solutions[k] if held else self.realize_row(k)
+            if sol.hand is not None and not _kept(sol):
+                continue
+            held = True
+            out.append(np.asarray(sol.contacts.positions))
             if len(out) == LOCAL_SEEDS:
                 break
         return out
 
-    first_budget = max(MIN_EXACT, int(MAX_EXACT * candidates))
-    screen(points)
-    optimize(0, first_budget)
-    # 3. refine around the best: rounds of ever smaller moves around the best exact ones
-    rounds = LOCAL_STEPS if candidates > len(points) else ()
-    for r, step in enumerate(rounds):
-        per_round = (candidates - len(points)) // len(rounds) + (r == 0) * (
-            (candidates - len(points)) % len(rounds)
-        )
-        best = seeds()
-        if not best and per_round > 0:
-            why = (
-                "no candidate holds the object at any screened posture"
-                if not any(math.isfinite(c[0]) for c in pool)
-                else f"the hand '{hand}' holds none of the {counts['exact']} optimized exactly"
-                if hand is not None
-                else f"none of the {counts['exact']} optimized exactly holds"
-            )
-            shortfall.append(f"the rest refine around the best grasps, and {why}")
-        if not best or per_round <= 0:
-            break
-        first_new = len(pool)
-        screen(_local(best, per_round, rng, step * obj.size))
-        optimize(first_new, max(MIN_EXACT // 4, int(LOCAL_EXACT * candidates)))
-    stages["feasible"] = sum(1 for c, _, _, _ in pool if math.isfinite(c))
-    stages["sampled"], stages["exact"] = counts["sampled"], counts["exact"]
-    if counts["sampled"] < candidates:
-        notes.append(
-            f"{candidates - counts['sampled']} of the {candidates} candidates were not sampled: "
-            + "; ".join(shortfall or ["the sampler found no more"])
-        )
-    exact.sort()
-    timings["exact"] = state["t_exact"]
-    timings["screen"] = time.perf_counter() - t - state["t_exact"]
+    def why_no_seed(self) -> str:
+        """Why no candidate seeds the refinement."""
+        if not np.isfinite(self.table.screened).any():
+            return "no candidate holds the object at any screened posture"
+        if self.hand is not None:
+            return f"the hand '{self.hand}' holds none of the {self.counts['exact']} optimized exactly"
+        return f"none of the {self.counts['exact']} optimized exactly holds"
 
-    # 5. realize (hand, torques) and check
-    t = time.perf_counter()
-    grasps = []
-    for n_done, (_, k) in enumerate(exact):
-        if len(grasps) >= top:
-            break
-        sol = realize(k)
-        reporter("hand" if hand is not None else "solve", n_done + 1, len(exact))
-        if _kept(sol):
-            grasps.append(sol)
-    timings["realize"] = time.perf_counter() - t
-    if hand is None:  # nothing reaches or has torques: not evaluated
-        stages["reachable"] = stages["torque_ok"] = None
-    else:  # every candidate the pipeline solved with the hand (valid with the planning margins)
-        hands = [sol.hand for sol in solved.values() if sol.hand is not None]
-        stages["reachable"] = sum(h.margin_reason() is None for h in hands)
-        stages["torque_ok"] = sum(h.holds and h.margin_reason() is None for h in hands)
-    if check and grasps:
-        t = time.perf_counter()
-        if not obj.on_hull:  # the real shape's convex pieces: computed once (cached), shown as a stage
+    def realize_row(self, k: int) -> Solution:
+        """Row k's solution with the hand on it (cached)."""
+        sol = self.solutions[k]
+        if self.hand is not None and sol.hand is None and sol.posture.feasible:
+            sol = self.solutions[k] = add_hand(sol)
+        return sol
+
+    def realize(self) -> list[Solution]:
+        """The kept grasps: exact candidates, best first, with the hand on, until no other can rank.
+
+        Without a hand each exact solution is already the pipeline's. With one, a candidate
+        whose cost without the hand is above the ``top``-th kept cost with it cannot enter
+        the top; at most ``MAX_REALIZE * top + LOCAL_SEEDS`` are realized.
+        """
+        order = self.table.by_exact()
+        kept: list[Solution] = []
+        limit = MAX_REALIZE * self.top + LOCAL_SEEDS
+        realized = 0
+        for n_done, k in enumerate(order):
+            if len(kept) >= self.top:
+                if self.hand is None:
+                    break
+                worst = sorted(_cost(s) for s in kept)[self.top - 1]
+                if self.table.exact[k] > worst * (1 + COST_TIE):
+                    break
+            if realized >= limit:
+                break
+            fresh = self.solutions[k].hand is None and self.hand is not None
+            sol = self.realize_row(k)
+            realized += fresh
+            self.report("hand" if self.hand is not None else "solve", n_done + 1, len(order))
+            if _kept(sol):
+                kept.append(sol)
+        return kept
+
+    def simulate(self, grasps: list[Solution]) -> list[Solution]:
+        """The grasps that hold in the physics check (each simulated)."""
+        from handpose.pipeline import check as run_check
+
+        if not self.obj.on_hull:  # the real shape's convex pieces: computed once (cached), shown as a stage
             from handpose.geometry.decomposition import decompose
 
-            reporter("shape", 0, 1)
-            decompose(obj.mesh.vertices, obj.mesh.faces)
-            reporter("shape", 1, 1)
+            self.report("shape", 0, 1)
+            decompose(self.obj.mesh.vertices, self.obj.mesh.faces)
+            self.report("shape", 1, 1)
         checked = []
         for i, sol in enumerate(grasps):
             done = run_check(sol)
-            reporter("check", i + 1, len(grasps))
-            counts["checked"] += 1
+            self.report("check", i + 1, len(grasps))
+            self.counts["checked"] += 1
             if done.realized:
-                counts["held"] += 1
+                self.counts["held"] += 1
                 checked.append(done)
-        grasps = checked
-        stages["checked"], stages["held"] = counts["checked"], counts["held"]
-        timings["check"] = time.perf_counter() - t
-    grasps = rank(grasps)
-    reason = None
-    if not grasps:
-        misfits = sampled.too_small + sampled.too_large
-        if reach is not None and misfits > len(sampled.points):  # most opposed samples did not fit
-            reason = _size_reason(obj, reach, sampled, settings["hand"])
+        return checked
+
+    # ---- the result ----
+    def stages(self) -> dict[str, int | None]:
+        """How many candidates each stage kept."""
+        stages: dict[str, int | None] = dict.fromkeys(STAGES, 0)
+        stages["sampled"], stages["exact"] = self.counts["sampled"], self.counts["exact"]
+        stages["feasible"] = int(np.isfinite(self.table.screened).sum())
+        if self.hand is None:  # nothing reaches or has torques: not evaluated
+            stages["reachable"] = stages["torque_ok"] = None
+        else:  # every candidate the hand was put on (valid with the planning margins)
+            hands = [sol.hand for sol in self.solutions.values() if sol.hand is not None]
+            stages["reachable"] = sum(h.margin_reason() is None for h in hands)
+            stages["torque_ok"] = sum(h.holds and h.margin_reason() is None for h in hands)
+        if self.check and self.counts["checked"]:
+            stages["checked"], stages["held"] = self.counts["checked"], self.counts["held"]
+        return stages
+
+    def result(self, grasps: list[Solution]) -> Plan:
+        """The plan of the ranked grasps, with the stages, the reason and the notes."""
+        stages = self.stages()
+        if self.counts["sampled"] < self.candidates:
+            self.notes.append(
+                f"{self.candidates - self.counts['sampled']} of the {self.candidates} candidates were not "
+                "sampled: " + "; ".join(self.shortfall or ["the sampler found no more"])
+            )
+        reason = None
+        if not grasps:
+            misfits = self.sampled.too_small + self.sampled.too_large
+            if self.reach is not None and misfits > len(
+                self.sampled.points
+            ):  # most opposed samples did not fit
+                reason = _size_reason(self.obj, self.reach, self.sampled, self.settings["hand"])
+            else:
+                reason = _no_grasp_reason(stages, self.settings, self.hand, self.check)
+        self.report.close()
+        screened = (self.table.positions.copy(), self.table.screened.copy())
+        return Plan(
+            self.scene,
+            self.obj,
+            self.settings,
+            stages,
+            tuple(grasps),
+            reason,
+            self.timings,
+            screened,
+            tuple(self.notes),
+        )
+
+    def unsampled(self) -> Plan:
+        """The plan when not one candidate could be sampled."""
+        if self.reach is not None:
+            reason = _size_reason(self.obj, self.reach, self.sampled, self.settings["hand"])
         else:
-            reason = _no_grasp_reason(stages, settings, hand, check)
-    reporter.close()
-    screened = (
-        np.array([c[3] for c in pool]).reshape(-1, 3, 3),
-        np.array([c[0] for c in pool]),
+            reason = "no candidate"
+        stages: dict[str, int | None] = dict.fromkeys(STAGES, 0)
+        if self.hand is None:
+            stages["reachable"] = stages["torque_ok"] = None
+        self.notes.append(
+            f"none of the {self.candidates} candidates was sampled: " + "; ".join(self.shortfall or [reason])
+        )
+        return Plan(
+            self.scene, self.obj, self.settings, stages, (), reason, self.timings, notes=tuple(self.notes)
+        )
+
+
+# ---- the screen's contacts ----
+def _contact_set(
+    obj: RigidObject,
+    requested: np.ndarray,
+    positions: np.ndarray,
+    normals: np.ndarray,
+    facets: np.ndarray,
+    distances: np.ndarray,
+) -> ContactSet | None:
+    """The contacts of one candidate from the batched projection, or None when they coincide or align."""
+    try:
+        check_contact_geometry(positions, obj.size)
+    except HandposeError:
+        return None
+    return ContactSet(
+        requested=requested,
+        positions=positions,
+        normals=normals,
+        distances=distances,
+        frames=np.array([contact_frame(n) for n in normals]),
+        facets=facets,
+        surface="hull" if obj.surface == "hull" else "mesh",
     )
-    return Plan(scene, obj, settings, stages, tuple(grasps), reason, timings, screened, tuple(notes))
 
 
+def _usable_grasp(obj: RigidObject, contacts: ContactSet, fits: TipFit | None) -> Grasp | None:
+    """The grasp at the contacts, or None where a fingertip does not fit (real surface) or it fails."""
+    if fits is not None and not fits(contacts.positions, contacts.normals):
+        return None
+    try:
+        return build_grasp(obj, contacts)
+    except HandposeError:
+        return None
+
+
+def candidate_grasp(obj: RigidObject, points: np.ndarray, fits: TipFit | None = None) -> Grasp | None:
+    """The grasp of a contact set projected exactly, or None when its contacts are unusable.
+
+    On the real surface (``fits`` given) a contact counts only where the fingertip fits.
+    """
+    from handpose.core.contacts import project_contacts
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # 'touches air' on a concave mesh: judged by the ranking
+            contacts = project_contacts(obj, points)
+    except HandposeError:  # coincident, collinear or too far after a perturbation
+        return None
+    return _usable_grasp(obj, contacts, fits)
+
+
+# ---- sampling ----
+def _tangent(n: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Random unit vectors orthogonal to each row of n."""
+    r = rng.normal(size=n.shape)
+    r -= np.einsum("ij,ij->i", r, n)[:, None] * n
+    return r / np.linalg.norm(r, axis=1, keepdims=True)
+
+
+def _tilt(d: np.ndarray, angle: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Directions d tilted by the given angles towards random perpendicular directions."""
+    t = _tangent(d, rng)
+    out = d * np.cos(angle)[:, None] + t * np.sin(angle)[:, None]
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+def _opposed(
+    surface: Surface,
+    k: int,
+    rng: np.random.Generator,
+    reach: Reach | None,
+    size: float,
+    cone: float,
+    out: _Sampled,
+) -> None:
+    """Thumb on the surface, two fingers side by side opposite it (see the module docstring)."""
+    p, n = surface.sample(rng, k)
+    d = _tilt(-n, cone * np.sqrt(rng.random(k)), rng)  # within the (planned) friction cone
+    lo, hi = reach.width if reach is not None else (0.0, math.inf)
+    q, nq = surface.exit(surface.inward(p, n), d, lo)
+    width = np.linalg.norm(q - p, axis=1)
+    if reach is not None:
+        spacing = rng.uniform(*reach.spacing, size=k)
+    else:
+        spacing = rng.uniform(*POINT_SPACING, size=k) * size
+    t = _tangent(np.where(np.isfinite(nq), nq, n), rng)
+    out.widths.append(width[np.isfinite(width)])
+    for i in range(k):
+        if not math.isfinite(width[i]):  # the ray left through a hole of an open mesh
+            continue
+        if width[i] < lo:
+            out.too_small += 1
+            continue
+        if width[i] > hi:
+            out.too_large += 1
+            continue
+        half = 0.5 * spacing[i] * t[i]
+        out.points.append(np.array([p[i], q[i] + half, q[i] - half]))
+
+
+def _random(surface: Surface, k: int, rng: np.random.Generator, out: _Sampled) -> None:
+    """Three points uniform over the area (no structure: what a plain random search tries)."""
+    p, _ = surface.sample(rng, 3 * k)
+    out.points.extend(p.reshape(k, 3, 3))
+
+
+def _clustered(
+    surface: Surface, k: int, rng: np.random.Generator, spread: tuple[float, float], out: _Sampled
+) -> None:
+    """Three fingers on one side, spread around a point (the object resting on them, a tray).
+
+    The second and third contacts are moved from the first along tangents at least 60 deg
+    apart, by distances within ``spread`` [m], then projected onto the hull.
+    """
+    p, n = surface.sample(rng, k)
+    t1 = _tangent(n, rng)
+    t2 = np.cross(n, t1)
+    a = rng.uniform(math.pi / 3, math.pi, k)
+    t3 = t1 * np.cos(a)[:, None] + t2 * np.sin(a)[:, None]
+    d1, d2 = rng.uniform(*spread, size=k), rng.uniform(*spread, size=k)
+    out.points.extend(np.stack([p, p + d1[:, None] * t1, p + d2[:, None] * t3], axis=1))
+
+
+def _local(best: list[np.ndarray], k: int, rng: np.random.Generator, step: float) -> np.ndarray:
+    """(k, 3, 3) perturbations of the best contact sets: each contact moved by ~step [m]."""
+    base = np.array([best[i % len(best)] for i in range(k)]).reshape(k, 3, 3)
+    return base + rng.normal(scale=step / math.sqrt(3), size=base.shape)
+
+
+# ---- ranking and reasons ----
 def _kept(sol: Any) -> bool:
     """Whether a plan keeps a solution: realized, its hand valid with the planning margins.
 
@@ -715,6 +765,11 @@ def rank(grasps: list[Any]) -> list[Any]:
     return out
 
 
+def _cost(sol: Solution) -> float:
+    """A kept (feasible) solution's cost [N^2]."""
+    return math.inf if sol.posture.cost is None else float(sol.posture.cost)
+
+
 def _capacity(sol: Any) -> float:
     fr = sol.posture.friction
     if fr is None:
@@ -727,65 +782,24 @@ def _key(sol: Any) -> tuple[float, ...]:
     return tuple(np.asarray(sol.contacts.positions).ravel().tolist())
 
 
-def _grasp(obj: RigidObject, points: np.ndarray, build_grasp: Any, fits: _TipFit | None = None) -> Any:
-    """The grasp of a candidate contact set, or None when its contacts are unusable.
-
-    On the real surface (``fits`` given) a contact counts only where the fingertip fits.
-    """
-    import warnings
-
-    from handpose.core.contacts import project_contacts
-    from handpose.exceptions import HandposeError
-
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # 'touches air' on a concave mesh: judged by the ranking
-            contacts = project_contacts(obj, points)
-    except HandposeError:  # coincident, collinear or too far after a perturbation
-        return None
-    if fits is not None and not fits(contacts.positions, contacts.normals):
-        return None
-    try:
-        return build_grasp(obj, contacts)
-    except HandposeError:
-        return None
-
-
-class _TipFit:
-    """Whether a fingertip sphere touching the real surface at a contact fits and rests there.
-
-    Fits: a sphere of radius r touching at p with outward normal n is centred at
-    c = p + r n; it penetrates no other part of the surface (a concavity's walls, a
-    neighbouring piece) when the distance from c to the mesh is at least r, within
-    ``tol.tip_fit * r`` (scan noise, the facets of a curved surface).
-
-    Rests: the surface around p is a patch the pad can press on, not a thin rim or a sharp
-    edge that the pad slides off: the points ``PATCH * r`` away from p in four tangent
-    directions project onto faces whose normals are within ``PATCH_ANGLE`` of n.
-    """
-
-    def __init__(self, obj: RigidObject, radius: float):
-        self.radius = radius
-        self.mesh = obj.mesh_geometry.placed()
-        self.normals = np.asarray(obj.touched_normals)
-
-    def __call__(self, positions: np.ndarray, normals: np.ndarray) -> bool:
-        from handpose.geometry.collision import point_distance
-        from handpose.tolerances import tol
-
-        r = self.radius
-        cos_limit = math.cos(PATCH_ANGLE)
-        for p, n in zip(np.asarray(positions), np.asarray(normals)):
-            if point_distance(self.mesh, p + r * n)[0] < (1.0 - tol.tip_fit) * r:
-                return False
-            t1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-            t1 /= np.linalg.norm(t1)
-            t2 = np.cross(n, t1)
-            for t in (t1, -t1, t2, -t2):
-                _, face = point_distance(self.mesh, p + PATCH * r * t)
-                if 0 <= face < len(self.normals) and self.normals[face] @ n < cos_limit:
-                    return False
-        return True
+def _size_reason(obj: RigidObject, reach: Reach, sampled: _Sampled, hand: str) -> str:
+    """Why no sampled contact set fits the hand, naming the sizes measured."""
+    lo, hi = reach.width
+    widths = np.concatenate(sampled.widths) if sampled.widths else np.array([obj.size])
+    fit = int(np.count_nonzero((widths >= lo) & (widths <= hi)))
+    measured = (
+        f"where the thumb would oppose the fingers it is {np.median(widths) * 1000:.3g} mm across "
+        f"(the median of {len(widths)} sampled thumb positions; {fit} of them fit)"
+    )
+    if sampled.too_small >= sampled.too_large:
+        return (
+            f"the object is too small for hand '{hand}': {measured}, and the fingers close to no less than "
+            f"{lo * 1000:.3g} mm between the pads (object {obj.size * 1000:.3g} mm in size)"
+        )
+    return (
+        f"the object is too large for hand '{hand}': {measured}, and the fingers open to no more than "
+        f"{hi * 1000:.3g} mm between the pads (object {obj.size * 1000:.3g} mm in size)"
+    )
 
 
 def _no_grasp_reason(stages: dict[str, Any], settings: dict[str, Any], hand: str | None, check: bool) -> str:
