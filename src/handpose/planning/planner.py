@@ -166,6 +166,8 @@ class Candidates:
         screened: (n,) least cost over the screen's postures [N^2]; inf: none holds.
         exact: (n,) the exact optimum's cost [N^2]; NaN: not optimized, inf: no posture holds.
         round: (n,) 0 for the first samples, r for the r-th refinement round.
+        holds: (n,) with a hand, 1 where it holds the exact posture (with the planning
+            margins), 0 where it does not, NaN: not tried (without a hand: NaN throughout).
     """
 
     points: np.ndarray = field(default_factory=lambda: np.empty((0, 3, 3)))
@@ -173,6 +175,7 @@ class Candidates:
     screened: np.ndarray = field(default_factory=lambda: np.empty(0))
     exact: np.ndarray = field(default_factory=lambda: np.empty(0))
     round: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
+    holds: np.ndarray = field(default_factory=lambda: np.empty(0))
 
     def __len__(self) -> int:
         return len(self.screened)
@@ -185,23 +188,27 @@ class Candidates:
         self.screened = np.concatenate([self.screened, np.asarray(screened, dtype=float)])
         self.exact = np.concatenate([self.exact, np.full(len(screened), math.nan)])
         self.round = np.concatenate([self.round, np.full(len(screened), round_, dtype=np.int64)])
+        self.holds = np.concatenate([self.holds, np.full(len(screened), math.nan)])
         return range(first, len(self))
 
-    def by_screened(self, rows: range) -> list[int]:
-        """The rows that hold at some screened posture, least screened cost first (ties: row order)."""
-        idx = np.array(rows, dtype=np.int64)
-        idx = idx[np.isfinite(self.screened[idx])]
+    def by_screened(self, rows: range | None = None) -> list[int]:
+        """Rows not optimized yet that hold at some screened posture, least screened cost first.
+
+        Of ``rows`` (None: all); ties keep the row order.
+        """
+        idx = np.arange(len(self)) if rows is None else np.array(rows, dtype=np.int64)
+        idx = idx[np.isfinite(self.screened[idx]) & np.isnan(self.exact[idx])]
         return idx[np.argsort(self.screened[idx], kind="stable")].tolist()
 
     def by_exact(self) -> list[int]:
-        """The rows with a finite exact cost, least first (ties: row order)."""
-        idx = np.flatnonzero(np.isfinite(self.exact))
+        """The rows with a finite exact cost the hand is not known to fail, least first (ties: row order)."""
+        idx = np.flatnonzero(np.isfinite(self.exact) & (self.holds != 0))
         return idx[np.argsort(self.exact[idx], kind="stable")].tolist()
 
     @property
     def best_exact(self) -> float:
-        """The least exact cost so far [N^2] (inf: none)."""
-        finite = self.exact[np.isfinite(self.exact)]
+        """The least exact cost so far, of the rows the hand is not known to fail [N^2] (inf: none)."""
+        finite = self.exact[np.isfinite(self.exact) & (self.holds != 0)]
         return float(finite.min()) if len(finite) else math.inf
 
 
@@ -308,6 +315,8 @@ class Planner:
         self.notes: list[str] = []
         self.shortfall: list[str] = []  # why fewer candidates than asked for were sampled
         self.report = _Progress(progress)
+        self.pulls = max(MIN_EXACT, int(MAX_EXACT * self.candidates))  # exact optimizations left for pull()
+        self.realized = 0  # candidates the hand was put on
 
     # ---- the stages ----
     def run(self) -> Plan:
@@ -414,18 +423,20 @@ class Planner:
             self.report("screen", len(self.table) + len(models), self.candidates)
         return kept, positions[kept], models
 
-    def optimize(self, rows: range, budget: int) -> None:
-        """Exact optimization of the given rows, best screened first, while they may beat the best.
+    def optimize(self, rows: range | None, budget: int) -> int:
+        """Exact optimization of rows not optimized yet, best screened first, while they may beat the best.
 
         A row is optimized while its screened cost (an upper bound of its optimum, a few
-        per cent above it) is within ``EXACT_WITHIN`` of the best exact cost so far, and at
-        most ``budget`` rows.
+        per cent above it) is within ``EXACT_WITHIN`` of the best exact cost so far (of the
+        rows the hand is not known to fail), at most ``budget`` rows of ``rows`` (None:
+        all). Returns how many were optimized.
         """
         t = time.perf_counter()
+        done = 0
         for k in self.table.by_screened(rows):
-            if budget <= 0 or self.table.screened[k] > EXACT_WITHIN * self.table.best_exact:
+            if done >= budget or self.table.screened[k] > EXACT_WITHIN * self.table.best_exact:
                 break
-            budget -= 1
+            done += 1
             self.counts["exact"] += 1
             self.report("exact", self.counts["exact"], max(MIN_EXACT, int(MAX_EXACT * self.candidates)))
             sol = self.exact_solution(k)
@@ -435,6 +446,18 @@ class Planner:
             else:
                 self.table.exact[k] = math.inf
         self.timings["exact"] += time.perf_counter() - t
+        return done
+
+    def pull(self) -> bool:
+        """One more exact optimization, over every screened row, when the hand failed the best ones.
+
+        Within the pull budget (``MIN_EXACT`` plus ``MAX_EXACT`` of the candidates); False
+        when nothing more may beat the best.
+        """
+        if self.pulls <= 0:
+            return False
+        self.pulls -= 1
+        return self.optimize(None, 1) > 0
 
     def exact_solution(self, k: int) -> Solution | None:
         """The pipeline up to the posture at row k's contacts (None: its contacts are unusable)."""
@@ -468,19 +491,19 @@ class Planner:
     def seeds(self) -> list[np.ndarray]:
         """The best exact candidates (on the touched surface), none the hand is known not to hold.
 
-        With a hand, at least the best of them is realized: the refinement starts from a
-        grasp the hand holds (the others are realized later, if they rank).
+        With a hand, the best of them is realized until one holds (pulling more exact
+        optimizations while the hand fails them): the refinement starts from a grasp the
+        hand holds; the others are realized later, if they rank.
         """
-        out, held = [], self.hand is None
-        for k in self.table.by_exact():
-            sol = self.solutions[k] if held else self.realize_row(k)
-            if sol.hand is not None and not _kept(sol):
-                continue
-            held = True
-            out.append(np.asarray(sol.contacts.positions))
-            if len(out) == LOCAL_SEEDS:
-                break
-        return out
+        if self.hand is not None:
+            while not (self.table.holds == 1).any():
+                order = self.table.by_exact()
+                if order:
+                    self.realize_row(order[0])
+                elif not self.pull():
+                    return []
+        rows = self.table.by_exact()[:LOCAL_SEEDS]
+        return [np.asarray(self.solutions[k].contacts.positions) for k in rows]
 
     def why_no_seed(self) -> str:
         """Why no candidate seeds the refinement."""
@@ -491,39 +514,40 @@ class Planner:
         return f"none of the {self.counts['exact']} optimized exactly holds"
 
     def realize_row(self, k: int) -> Solution:
-        """Row k's solution with the hand on it (cached)."""
+        """Row k's solution with the hand on it (cached); its ``holds`` entry set."""
         sol = self.solutions[k]
-        if self.hand is not None and sol.hand is None and sol.posture.feasible:
+        if self.hand is not None and np.isnan(self.table.holds[k]):
             sol = self.solutions[k] = add_hand(sol)
+            self.table.holds[k] = float(_kept(sol))
+            self.realized += 1
         return sol
 
     def realize(self) -> list[Solution]:
         """The kept grasps: exact candidates, best first, with the hand on, until no other can rank.
 
-        Without a hand each exact solution is already the pipeline's. With one, a candidate
-        whose cost without the hand is above the ``top``-th kept cost with it cannot enter
-        the top; at most ``MAX_REALIZE * top + LOCAL_SEEDS`` are realized.
+        Without a hand each exact solution is already the pipeline's: the ``top`` best. With
+        one, a candidate whose cost without the hand is above the ``top``-th kept cost with
+        it cannot enter the top (the hand's torque limits and stiffness only constrain the
+        posture more); while fewer than ``top`` hold, more are optimized exactly
+        (:meth:`pull`); at most ``MAX_REALIZE * top + LOCAL_SEEDS`` are realized.
         """
-        order = self.table.by_exact()
-        kept: list[Solution] = []
+        if self.hand is None:
+            while len(self.table.by_exact()) < self.top and self.pull():
+                pass
+            return [self.solutions[k] for k in self.table.by_exact()[: self.top]]
         limit = MAX_REALIZE * self.top + LOCAL_SEEDS
-        realized = 0
-        for n_done, k in enumerate(order):
-            if len(kept) >= self.top:
-                if self.hand is None:
-                    break
-                worst = sorted(_cost(s) for s in kept)[self.top - 1]
-                if self.table.exact[k] > worst * (1 + COST_TIE):
-                    break
-            if realized >= limit:
+        while self.realized < limit:
+            kept = sorted(_cost(self.solutions[int(k)]) for k in np.flatnonzero(self.table.holds == 1))
+            waiting = [k for k in self.table.by_exact() if np.isnan(self.table.holds[k])]
+            if len(kept) >= self.top and (not waiting or self.table.exact[waiting[0]] > kept[self.top - 1]):
                 break
-            fresh = self.solutions[k].hand is None and self.hand is not None
-            sol = self.realize_row(k)
-            realized += fresh
-            self.report("hand" if self.hand is not None else "solve", n_done + 1, len(order))
-            if _kept(sol):
-                kept.append(sol)
-        return kept
+            if not waiting:
+                if self.pull():
+                    continue
+                break
+            self.realize_row(waiting[0])
+            self.report("hand", self.realized, limit)
+        return [self.solutions[int(k)] for k in np.flatnonzero(self.table.holds == 1)]
 
     def simulate(self, grasps: list[Solution]) -> list[Solution]:
         """The grasps that hold in the physics check (each simulated)."""
