@@ -1,7 +1,16 @@
 """Benchmark grasp planning: speed per stage and quality against exhaustive and random search.
 
-Run: ``make bench`` or ``.venv/bin/python bench/bench_plan.py [--quick]``. On the shipped
+Run: ``make bench`` or ``.venv/bin/python bench/bench_plan.py [--quick] [--no-exhaustive]``. On the shipped
 objects, with the pipeline's defaults (mu 0.5, S = 2, FN = Mg), it prints
+
+0. with ``--speed [PYBULLET_DATA]``: the plan against one solve of the same scene (the
+   plan's top-1 contacts), with the Allegro hand and without, in one warm process (each
+   object planned once before it is timed; the plan and three solves alternate, ratios
+   from the same run), on the shipped objects and, given pybullet's data folder, real
+   meshes (random objects 000-002 at their URDFs' scale 0.015, and the mug). It uses the
+   public API only (``handpose.plan``, ``handpose.solve``), so the same command measures
+   an older checkout (``PYTHONPATH=/old/src``). Wall seconds and process (CPU) seconds
+   both: on a loaded machine the CPU ratio is the steadier one. Then
 
 1. speed: a whole plan with the Allegro hand and without, and candidates per second of
    each stage (screen; exact: the global posture optimization, with the hand the whole
@@ -24,30 +33,24 @@ import warnings
 
 import numpy as np
 
-from handpose.friction.model import FrictionModel, fibonacci_sphere, least_costs, optimize_posture
-from handpose.geometry.surface import Surface
-from handpose.io.scene import Scene
-from handpose.pipeline import planning_margins, solve_object
-from handpose.planning.planner import (
-    COARSE_DIRECTIONS,
-    EXACT_WITHIN,
-    candidate_grasp,
-    default_candidates,
-    plan,
-)
-
 SHIPPED = ["box", "sphere", "cylinder", "egg", "bottle"]
 MU = 0.5
 
 
 def realized_cost(obj, scene, positions):
     """The pipeline's cost for these contacts, or inf when the hand cannot hold them."""
+    from handpose.pipeline import solve_object
+
     sol = solve_object(obj, dataclasses.replace(scene, contacts=np.asarray(positions)))
     return sol.posture.cost if sol.realized else math.inf
 
 
 def best_of(obj, scene, sets, exhaustive):
     """The least realized cost over contact sets: all of them (exhaustive) or the screened best."""
+    from handpose.friction.model import FrictionModel, fibonacci_sphere, least_costs, optimize_posture
+    from handpose.pipeline import planning_margins
+    from handpose.planning.planner import COARSE_DIRECTIONS, EXACT_WITHIN, candidate_grasp
+
     g = float(scene.gravity)
     margin, fn, push = planning_margins(scene, obj.mass * g)
     grasps = [x for x in (candidate_grasp(obj, p) for p in sets) if x is not None]
@@ -73,15 +76,76 @@ def best_of(obj, scene, sets, exhaustive):
 
 
 def random_sets(obj, n, seed):
+    from handpose.geometry.surface import Surface
+
     rng = np.random.default_rng(seed)
     p, _ = Surface(obj).sample(rng, 3 * n)
     return list(p.reshape(n, 3, 3))
 
 
+def speed_objects(data: str | None) -> list[tuple[str, float | None]]:
+    """(object, scale) of the speed table: the shipped objects, then real meshes from pybullet's data."""
+    out: list[tuple[str, float | None]] = [(name, None) for name in SHIPPED]
+    if data:
+        out += [(f"{data}/random_urdfs/{k:03d}/{k:03d}.obj", 0.015) for k in range(3)]
+        out.append((f"{data}/objects/mug.obj", 1.0))
+    return out
+
+
+def speed(data: str | None) -> None:
+    """Print the plan's seconds and its ratio to one solve, per object, with the hand and without."""
+    import handpose
+
+    print(
+        f"{'object':<12} {'hand':<14} {'plan s':>7} {'cpu s':>7} {'solve s':>8} {'ratio':>6} {'cpu ratio':>9}"
+        "  stages"
+    )
+    worst = {"none": 0.0, "allegro_right": 0.0}
+    for source, scale in speed_objects(data):
+        label = source.rsplit("/", 1)[-1]
+        for hand in ("none", "allegro_right"):
+            scene = handpose.Scene(object=source, scale=scale, hand=hand, mu=MU, mass=0.1 if scale else None)
+            first = handpose.plan(scene)  # warm: the object, the hand, the decomposition caches
+            if not first.grasps:
+                print(f"{label:<12} {hand:<14} no grasp: {first.reason}")
+                continue
+            solve_scene = dataclasses.replace(scene, contacts=np.asarray(first.grasps[0].contacts.requested))
+            handpose.solve(solve_scene)
+            wall, cpu = time.perf_counter(), time.process_time()
+            result = handpose.plan(scene)
+            wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+            solves_wall, solves_cpu = [], []
+            for _ in range(3):
+                w, c = time.perf_counter(), time.process_time()
+                handpose.solve(solve_scene)
+                solves_wall.append(time.perf_counter() - w)
+                solves_cpu.append(time.process_time() - c)
+            s_wall, s_cpu = float(np.median(solves_wall)), float(np.median(solves_cpu))
+            worst[hand] = max(worst[hand], cpu / s_cpu)
+            st = result.stages
+            print(
+                f"{label:<12} {hand:<14} {wall:7.2f} {cpu:7.2f} {s_wall:8.3f} {wall / s_wall:6.1f} "
+                f"{cpu / s_cpu:9.1f}  sampled {st['sampled']} feasible {st['feasible']} exact {st['exact']} "
+                f"reachable {st['reachable']}"
+            )
+    print(
+        f"worst cpu ratios: without a hand {worst['none']:.1f}, with the hand {worst['allegro_right']:.1f} "
+        "(target 25)"
+    )
+
+
 def main() -> None:
     """Run and print the figures."""
     warnings.simplefilter("ignore")
+    if "--speed" in sys.argv:
+        rest = sys.argv[sys.argv.index("--speed") + 1 :]
+        speed(rest[0] if rest and not rest[0].startswith("-") else None)
+        return
+    from handpose.io.scene import Scene
+    from handpose.planning.planner import default_candidates, plan
+
     quick = "--quick" in sys.argv
+    exhaustive = "--no-exhaustive" not in sys.argv  # every screened candidate exact: minutes per object
     objects = SHIPPED[:2] if quick else SHIPPED
     print(f"plans with the defaults (mu {MU}, S = 2, FN = Mg; 400 candidates, 1000 with the hand), 2 cores")
     head = f"{'object':<9} {'hand':<14} {'total':>7} {'screen':>12} {'exact':>11} {'realize':>11}"
@@ -98,11 +162,11 @@ def main() -> None:
             obj = result.object
             sets, _ = result.screened
             t = time.perf_counter()
-            exh, _ = best_of(obj, scene, list(sets), exhaustive=True)
+            exh = best_of(obj, scene, list(sets), exhaustive=True)[0] if exhaustive else math.nan
             t_exh = time.perf_counter() - t
             n = 10 * default_candidates(hand)
             rand, n_rand = best_of(obj, scene, random_sets(obj, n, 1), exhaustive=False)
-            worst_exh = max(worst_exh, top1 / exh)
+            worst_exh = worst_exh if math.isnan(exh) else max(worst_exh, top1 / exh)
             worst_rand = max(worst_rand, top1 / rand)
             rate = lambda n, s: f"{n / max(s, 1e-9):6.0f}/s"  # noqa: E731
             print(

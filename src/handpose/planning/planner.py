@@ -86,6 +86,7 @@ __all__ = [
     "Planner",
     "Reach",
     "candidate_grasp",
+    "cap_directions",
     "default_candidates",
     "hand_reach",
     "plan",
@@ -96,7 +97,9 @@ RANDOM_SHARE = 0.3  # fully random triples among the first samples ...
 CLUSTER_SHARE = 0.2  # ... three fingers on one side (resting on them) ...; the rest oppose
 LOCAL_SEEDS = 6  # best exact candidates refined locally ...
 LOCAL_SHARE = 0.3  # ... with this share of the candidate budget ...
-LOCAL_STEPS = (0.1, 0.04, 0.015)  # [object sizes] ... in rounds moving the contacts this far
+LOCAL_STEPS = (0.1, 0.04, 0.015)  # [object sizes] ... in rounds moving the contacts this far ...
+LOCAL_DIRECTIONS = 16  # ... each move screened at this many postures ...
+LOCAL_CAP = 0.35  # [rad] ... within this angle of its seed's optimal posture (a move shifts it little)
 EXACT_WITHIN = 1.1  # exact optimization for screened costs up to this x the best exact one
 MAX_EXACT = 1 / 64  # exact optimizations of the first screen at most, a share of the candidates ...
 MIN_EXACT = 8  # ... and at least this many
@@ -372,15 +375,16 @@ class Planner:
             )
         return np.array(points).reshape(-1, 3, 3)
 
-    def screen(self, points: np.ndarray, round_: int) -> range:
+    def screen(self, points: np.ndarray, round_: int, U: np.ndarray | None = None) -> range:
         """Screen contact sets in chunks of ``SCREEN_CHUNK``; append those with a grasp to the table.
 
-        A chunk's grasps and models are dropped once its costs are known (memory is bounded
-        by the chunk).
+        At the postures U (None: ``COARSE_DIRECTIONS`` over the sphere). A chunk's grasps
+        and models are dropped once its costs are known (memory is bounded by the chunk).
         """
         import handpose.friction.model as friction_model
 
-        U = friction_model.fibonacci_sphere(COARSE_DIRECTIONS)
+        if U is None:
+            U = friction_model.fibonacci_sphere(COARSE_DIRECTIONS)
         first = len(self.table)
         for start in range(0, len(points), SCREEN_CHUNK):
             chunk = points[start : start + SCREEN_CHUNK]
@@ -485,11 +489,17 @@ class Planner:
                 return
             if per_round <= 0:
                 return
-            rows = self.screen(_local(best, per_round, self.rng, step * self.obj.size), r + 1)
+            seeds = [np.asarray(self.solutions[k].contacts.positions) for k in best]
+            moved = _local(seeds, per_round, self.rng, step * self.obj.size)
+            first_row = len(self.table)
+            for j, k in enumerate(best):  # each seed's moves screened around its optimal posture
+                u = np.asarray(self.solutions[k].posture.push_direction, dtype=float)
+                self.screen(moved[j :: len(best)], r + 1, cap_directions(u, LOCAL_DIRECTIONS, LOCAL_CAP))
+            rows = range(first_row, len(self.table))
             self.optimize(rows, max(MIN_LOCAL_EXACT, int(LOCAL_EXACT * self.candidates)))
 
-    def seeds(self) -> list[np.ndarray]:
-        """The best exact candidates (on the touched surface), none the hand is known not to hold.
+    def seeds(self) -> list[int]:
+        """The rows of the best exact candidates, none the hand is known not to hold.
 
         With a hand, the best of them is realized until one holds (pulling more exact
         optimizations while the hand fails them): the refinement starts from a grasp the
@@ -502,8 +512,7 @@ class Planner:
                     self.realize_row(order[0])
                 elif not self.pull():
                     return []
-        rows = self.table.by_exact()[:LOCAL_SEEDS]
-        return [np.asarray(self.solutions[k].contacts.positions) for k in rows]
+        return self.table.by_exact()[:LOCAL_SEEDS]
 
     def why_no_seed(self) -> str:
         """Why no candidate seeds the refinement."""
@@ -754,6 +763,23 @@ def _clustered(
     t3 = t1 * np.cos(a)[:, None] + t2 * np.sin(a)[:, None]
     d1, d2 = rng.uniform(*spread, size=k), rng.uniform(*spread, size=k)
     out.points.extend(np.stack([p, p + d1[:, None] * t1, p + d2[:, None] * t3], axis=1))
+
+
+def cap_directions(u: np.ndarray, n: int, angle: float) -> np.ndarray:
+    """(n, 3) unit directions spread evenly over the cap of half-angle ``angle`` [rad] around u, u first.
+
+    A Fibonacci spiral on the cap: the i-th at polar angle ``angle * sqrt(i / (n - 1))``
+    from u, at golden-angle steps of azimuth.
+    """
+    u = np.asarray(u, dtype=float) / np.linalg.norm(u)
+    a = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(u, a)
+    i = np.arange(n)
+    polar = angle * np.sqrt(i / max(n - 1, 1))
+    azimuth = i * math.pi * (3.0 - math.sqrt(5.0))
+    ring = np.cos(azimuth)[:, None] * a + np.sin(azimuth)[:, None] * b
+    return np.cos(polar)[:, None] * u + np.sin(polar)[:, None] * ring
 
 
 def _local(best: list[np.ndarray], k: int, rng: np.random.Generator, step: float) -> np.ndarray:
