@@ -1,7 +1,7 @@
 """Benchmark grasp planning: speed per stage and quality against exhaustive and random search.
 
-Run: ``make bench`` or ``.venv/bin/python bench/bench_plan.py [--quick] [--no-exhaustive]``. On the shipped
-objects, with the pipeline's defaults (mu 0.5, S = 2, FN = Mg), it prints
+Run: ``make bench`` or ``.venv/bin/python bench/bench_plan.py [--quick] [--no-exhaustive] [--hand
+NAME]``. On the shipped objects, with the pipeline's defaults (mu 0.5, S = 2, FN = Mg), it prints
 
 0. with ``--speed [PYBULLET_DATA]``: the plan against one solve of the same scene (the
    plan's top-1 contacts), with the Allegro hand and without, in one warm process (each
@@ -151,8 +151,11 @@ def main() -> None:
     head = f"{'object':<9} {'hand':<14} {'total':>7} {'screen':>12} {'exact':>11} {'realize':>11}"
     print(head + f"  {'top-1 V':>9} {'exhaustive':>10} {'random 10x':>10}")
     worst_exh, worst_rand = 0.0, 0.0
+    hands = ("none", "allegro_right")
+    if "--hand" in sys.argv:
+        hands = (sys.argv[sys.argv.index("--hand") + 1],)
     for name in objects:
-        for hand in ("none", "allegro_right"):
+        for hand in hands:
             scene = Scene(object=name, hand=hand, mu=MU)
             t = time.perf_counter()
             result = plan(scene)
