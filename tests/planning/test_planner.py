@@ -427,3 +427,58 @@ def test_a_plan_with_no_grasp_says_that_it_wrote_no_page(tmp_path):
     r = run_cli("plan", "--object", "box", "--mu", "0", "--html", str(page))
     assert r.returncode == 3 and not page.exists()
     assert f"warning: no page written to '{page}': the plan holds no grasp to show" in r.stderr
+
+
+# ---- the stages' structure ----
+def test_cap_directions_are_unit_within_the_cap_and_start_at_its_centre():
+    """Sixteen unit directions, the first the centre, all within the half-angle, spread (none repeated)."""
+    from handpose.planning.planner import cap_directions
+
+    u = np.array([0.3, -0.4, 0.866])
+    U = cap_directions(u, 16, 0.35)
+    np.testing.assert_allclose(np.linalg.norm(U, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(U[0], u / np.linalg.norm(u), atol=1e-12)
+    angles = np.arccos(np.clip(U @ (u / np.linalg.norm(u)), -1, 1))
+    assert angles.max() == pytest.approx(0.35, abs=1e-9)
+    gaps = np.linalg.norm(U[:, None] - U[None], axis=2) + np.eye(16)
+    assert gaps.min() > 0.03
+
+
+def test_the_candidate_table_orders_what_is_left_to_do():
+    """by_screened: rows not optimized yet, cheapest first; by_exact: finite exact rows the hand may hold."""
+    from handpose.planning.planner import Candidates
+
+    table = Candidates()
+    rows = table.extend(np.zeros((4, 3, 3)), np.zeros((4, 3, 3)), np.array([3.0, 1.0, np.inf, 2.0]), 0)
+    assert list(rows) == [0, 1, 2, 3] and table.by_screened(rows) == [1, 3, 0]
+    table.exact[1], table.exact[3] = 0.9, 1.5
+    assert table.by_screened(None) == [0] and table.by_exact() == [1, 3] and table.best_exact == 0.9
+    table.holds[1] = 0  # the hand does not hold row 1: it no longer sets the bound
+    assert table.by_exact() == [3] and table.best_exact == 1.5
+
+
+def test_the_screen_sees_each_candidate_once_and_refines_around_the_optimum(monkeypatch):
+    """The first samples at 64 postures over the sphere; each refinement move once, at 16 around its seed."""
+    import handpose.friction.model as friction
+    from handpose.planning.planner import COARSE_DIRECTIONS, LOCAL_DIRECTIONS
+
+    calls = []
+    real = friction.least_costs
+
+    def spy(models, U):
+        calls.append((len(models), len(U)))
+        return real(models, U)
+
+    monkeypatch.setattr(friction, "least_costs", spy)
+    result = plan(Scene(object="box"), top=2, candidates=200)
+    assert calls[0][1] == COARSE_DIRECTIONS and all(d == LOCAL_DIRECTIONS for _, d in calls[1:])
+    assert sum(n for n, _ in calls) == len(result.screened[1]) <= result.stages["sampled"] == 200
+
+
+def test_the_hand_is_put_on_few_candidates(egg_plan):
+    """IK and torques run on the best exact candidates only: at most MAX_REALIZE * top + LOCAL_SEEDS."""
+    from handpose.planning.planner import LOCAL_SEEDS, MAX_REALIZE
+
+    st = egg_plan.stages
+    assert 1 <= st["reachable"] <= MAX_REALIZE * 4 + LOCAL_SEEDS
+    assert st["exact"] <= 40  # the bound and the budgets: a few dozen at most of the 200
