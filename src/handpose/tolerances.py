@@ -85,6 +85,22 @@ class Tolerances:
         plan_reach: [m] margin below ``ik_position`` that a planned grasp's fingertip errors
             keep (a solve accepts errors below ``ik_position``).
         plan_pad: [rad] margin inside the pad cone that a planned grasp's contacts keep.
+        coplanar: difference of two hull facets' plane keys (unit normal, offset as a fraction
+            of the object size) below which they are one plane (the clearance's facet
+            planes; the keys are rounded at this resolution).
+        penetration: depth, as a fraction of the object size, that a link mesh fcl finds
+            intersecting the object is reported at least at (when no probe of it lies inside
+            the hull), so an intersection always has a negative clearance.
+        ik_abort: [m] fingertip error above which an IK start still is after ``ABORT_AFTER``
+            iterations, and is given up for the other finger assignments.
+        ik_polish: [m] fingertip error below which the IK's pads may stop improving (the
+            targets are then polished alone).
+        lsq_floor: smallest damping of a least-squares level, relative to the trace of its
+            ``B B^T`` (keeps the damped system invertible; also the null-space projector's).
+        piece_volume: volume, as a fraction of the unit extent cubed, below which a convex
+            piece of a decomposition is dropped (slivers MuJoCo cannot weigh).
+        view_still: [m, or rad] largest change of a pose entry over an animation below which a
+            link gets no animation track.
     """
 
     contact_distance: float = 0.10
@@ -122,6 +138,14 @@ class Tolerances:
     plan_clearance: float = 0.01
     plan_reach: float = 5e-5
     plan_pad: float = 0.01
+    # geometry/, core/ (contacts, grasp), hand/, io/viewer
+    coplanar: float = 1e-9
+    penetration: float = 1e-8
+    ik_abort: float = 1e-3
+    ik_polish: float = 1e-4
+    lsq_floor: float = 1e-12
+    piece_volume: float = 1e-6
+    view_still: float = 1e-4
 
 
 tol = Tolerances()

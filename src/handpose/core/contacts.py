@@ -71,7 +71,10 @@ def closest_points_on_triangles(p: np.ndarray, tri: np.ndarray) -> tuple[np.ndar
     Exact and robust to degenerate triangles (zero area, coincident corners): the nearest
     of the point's projection inside the triangle (when it falls inside a triangle that has
     an area; Ericson, Real-Time Collision Detection, sec. 5.1.5) and the nearest points of
-    its three edges, vectorized over triangles.
+    its three edges, vectorized over triangles and edges. Kept rather than
+    ``trimesh.triangles.closest_point``: 1.8x faster on the ~13 facets around a vertex the
+    projection queries, and its weights stay finite on zero-area triangles, where
+    ``trimesh.triangles.points_to_barycentric`` gives NaN (``bench/bench_numerics.py``).
 
     Args:
         p: (3,) query point.
@@ -82,29 +85,30 @@ def closest_points_on_triangles(p: np.ndarray, tri: np.ndarray) -> tuple[np.ndar
     """
     p = np.asarray(p, dtype=float)
     m = len(tri)
-    corners = np.eye(3)
+    # the three edges as segments a -> b, all at once: (m, 3 edges, 3 coordinates)
+    ab = tri[:, [1, 2, 0]] - tri
+    pa = p - tri
+    length2 = np.einsum("ijk,ijk->ij", ab, ab)
+    t = np.einsum("ijk,ijk->ij", pa, ab) / np.where(length2 > 0, length2, 1.0)
+    t = np.clip(np.where(length2 > 0, t, 0.0), 0.0, 1.0)
     points = np.empty((m, 4, 3))
+    points[:, :3] = tri + t[:, :, None] * ab
     weights = np.zeros((m, 4, 3))
-    for k, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):  # the edges, as segments
-        a, b = tri[:, i], tri[:, j]
-        ab = b - a
-        length2 = np.einsum("ij,ij->i", ab, ab)
-        t = np.einsum("ij,ij->i", p - a, ab) / np.where(length2 > 0, length2, 1.0)
-        t = np.clip(np.where(length2 > 0, t, 0.0), 0.0, 1.0)
-        points[:, k] = a + t[:, None] * ab
-        weights[:, k] = (1 - t)[:, None] * corners[i] + t[:, None] * corners[j]
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    ab, ac = b - a, c - a
-    d1, d2 = np.einsum("ij,ij->i", ab, p - a), np.einsum("ij,ij->i", ac, p - a)
-    d3, d4 = np.einsum("ij,ij->i", ab, p - b), np.einsum("ij,ij->i", ac, p - b)
-    d5, d6 = np.einsum("ij,ij->i", ab, p - c), np.einsum("ij,ij->i", ac, p - c)
+    edge = np.arange(3)
+    weights[:, edge, edge] = 1 - t
+    weights[:, edge, (edge + 1) % 3] = t
+    # the projection inside the triangle (Ericson's d1..d6 with p - a, p - b, p - c)
+    ac = tri[:, 2] - tri[:, 0]
+    d1, d3, d5 = np.einsum("ik,ijk->ji", ab[:, 0], pa)
+    d2, d4, d6 = np.einsum("ik,ijk->ji", ac, pa)
     va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
     denom = va + vb + vc
     inside = (va >= 0) & (vb >= 0) & (vc >= 0) & (denom > 0)
     w = np.stack([va, vb, vc], axis=1) / np.where(denom > 0, denom, 1.0)[:, None]
     points[:, 3] = np.einsum("ij,ijk->ik", w, tri)
     weights[:, 3] = w
-    d2s = np.einsum("ijk,ijk->ij", points - p, points - p)
+    offsets = points - p
+    d2s = np.einsum("ijk,ijk->ij", offsets, offsets)
     d2s[:, 3] = np.where(inside, d2s[:, 3], np.inf)
     best = np.argmin(d2s, axis=1)
     rows = np.arange(m)

@@ -10,7 +10,6 @@ the same forces (the tests check it).
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -360,20 +359,17 @@ def centroid_frame(points: np.ndarray, com: np.ndarray) -> np.ndarray:
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Return the smallest rotation R with ``R @ a = b`` for unit vectors a, b.
 
-    For opposite vectors the rotation is by pi about an axis orthogonal to a, chosen as
-    the object's X axis when it is orthogonal to a, else the component of X (or Y) that is.
+    scipy's ``Rotation.align_vectors`` (accurate to rounding up to opposite vectors, where
+    Pinocchio's ``Quaternion.FromTwoVectors`` loses half the digits: ``bench/bench_numerics.py``).
+    For exactly opposite vectors the rotation is by pi about an axis orthogonal to a, chosen
+    as the object's X axis when it is orthogonal to a, else the component of X (or Y) that is.
     """
     from scipy.spatial.transform import Rotation
 
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    v = np.cross(a, b)
-    sin = float(np.linalg.norm(v))
-    if sin > 0.0:  # the axis a x b, the angle from atan2: accurate up to opposite vectors
-        k = v / sin
-        k -= (k @ a) * a  # near opposite vectors a x b loses orthogonality to a
-        k /= np.linalg.norm(k)
-        return Rotation.from_rotvec(k * math.atan2(sin, float(a @ b))).as_matrix()
+    if np.any(np.cross(a, b)):
+        return Rotation.align_vectors(b[None], a[None])[0].as_matrix()
     if float(a @ b) > 0:
         return np.eye(3)
     axis = np.array([1.0, 0.0, 0.0]) - a[0] * a

@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 
 from handpose.exceptions import InputError
+from handpose.tolerances import tol
 
 CACHE_ENV = "HANDPOSE_CACHE"
-MIN_PIECE_VOLUME = 1e-6  # [extent^3] smaller pieces are dropped (slivers MuJoCo cannot weigh)
 COACD_TIMEOUT = 900.0  # [s] a decomposition still running then is abandoned (CoACD can hang)
 
 
@@ -247,7 +247,7 @@ def _isolated(
 def convex_piece(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """(vertices, outward-wound faces) of the convex hull of points, or None for a sliver.
 
-    Slivers (volume below ``MIN_PIECE_VOLUME`` of the unit extent, or flat) are dropped.
+    Slivers (volume below ``tol.piece_volume`` of the unit extent, or flat) are dropped.
     """
     from scipy.spatial import ConvexHull, QhullError
 
@@ -255,7 +255,7 @@ def convex_piece(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         hull = ConvexHull(points)
     except (QhullError, ValueError):
         return None
-    if hull.volume <= MIN_PIECE_VOLUME:
+    if hull.volume <= tol.piece_volume:
         return None
     used = np.unique(hull.simplices)
     vertices = points[used]

@@ -21,7 +21,7 @@ import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -191,7 +191,10 @@ def _buried_faces(mesh: trimesh.Trimesh) -> np.ndarray:
         return buried
     centres = np.asarray(mesh.triangles_center)
     for k in range(count):
-        piece = mesh.submesh([np.flatnonzero(labels == k)], append=True, repair=False)
+        # append=True gives one mesh, not a list
+        piece = cast(
+            "trimesh.Trimesh", mesh.submesh([np.flatnonzero(labels == k)], append=True, repair=False)
+        )
         if not (piece.is_watertight and piece.is_winding_consistent):
             continue
         others = np.flatnonzero(labels != k)
@@ -537,6 +540,8 @@ def _build(
     body = solid.mesh if solid.closed else solid.closed_hull
     volume = float(body.volume)
     if rule_mass is None:
+        if rule_density is None:
+            raise InputError(f"object '{name}' needs a mass or a density")
         mass_v = check_mass_from_density(float(rule_density), volume, name)
     else:
         mass_v = float(rule_mass)

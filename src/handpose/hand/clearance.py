@@ -32,7 +32,6 @@ MARGIN = 0.002  # [m] clearance the IK keeps between the links' hulls and the ob
 FAR = 4 * MARGIN  # [m] a link this far from the object is measured only every RECHECK_FAR steps
 RECHECK_FAR = 4
 IK_PLANES = 160  # facet planes of the object's quick signed-distance proxy
-MIN_DEPTH = 1e-9  # [m] a mesh found inside the hull is reported at least this deep
 
 
 class PlacedObject:
@@ -51,7 +50,8 @@ class PlacedObject:
         normals = np.asarray(obj.hull.face_normals) @ R.T
         offsets = np.einsum("ij,ij->i", normals, vertices[faces[:, 0]])
         # coplanar facets share a plane: keep one of each
-        key = np.round(np.column_stack([normals, (offsets - normals @ t) / obj.size]), 9)
+        decimals = round(-math.log10(tol.coplanar))
+        key = np.round(np.column_stack([normals, (offsets - normals @ t) / obj.size]), decimals)
         _, keep = np.unique(key, axis=0, return_index=True)
         self.normals, self.offsets = normals[keep], offsets[keep]
         # the IK's fast proxy: a well-spread subset of the planes. Their intersection
@@ -63,6 +63,7 @@ class PlacedObject:
         self.bvh = obj.touched_geometry.placed(pose)  # exact distances: the touched surface
         self.convex = geometry.placed(pose, convex=True)
         self.real = not obj.on_hull  # the BVH is the real (non-convex) mesh
+        self.min_depth = tol.penetration * obj.size  # [m] an intersection's least reported depth
 
     def signed_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return (d, plane) with d = max over facet planes of n.x - c: exact inside, <= outside."""
@@ -77,15 +78,15 @@ class PlacedObject:
         return s[np.arange(len(points)), j], j
 
     def depth(self, points: np.ndarray) -> float:
-        """Return how deep the deepest point lies inside the hull [m] (at least MIN_DEPTH).
+        """Return how deep the deepest point lies inside the hull [m] (at least ``min_depth``).
 
         Points the plane subset already puts outside are outside; the rest are measured
         against every facet plane (exact inside a convex hull).
         """
         maybe = points[self.proxy_distance(points)[0] < 0]
         if len(maybe) == 0:
-            return MIN_DEPTH
-        return max(MIN_DEPTH, -float(self.signed_distance(maybe)[0].min()))
+            return self.min_depth
+        return max(self.min_depth, -float(self.signed_distance(maybe)[0].min()))
 
 
 def _spread(normals: np.ndarray, k: int) -> np.ndarray:
@@ -215,7 +216,7 @@ def measure(hand: HandModel, data: Any, world: PlacedObject, near: float = 0.0) 
     object (its hull, or its real mesh), taken in order of a lower bound (the distance of the
     link's convex hull) until no remaining link can be closer. A mesh that intersects the
     object gets minus its penetration depth (its deepest vertex or face centre inside the
-    hull, at least ``MIN_DEPTH``).
+    hull, at least ``tol.penetration`` times the object size).
     Finger collisions are fcl collisions between visual meshes of different fingers whose
     bounding spheres overlap; pairs that do not intersect but whose convex hulls come closer
     than ``near`` [m] get their exact mesh distance (``finger_distance``).
@@ -231,7 +232,7 @@ def measure(hand: HandModel, data: Any, world: PlacedObject, near: float = 0.0) 
         k: fcl.distance(hulls[k], world.convex, fcl.DistanceRequest(), fcl.DistanceResult()) for k in body
     }
     distance, closest = math.inf, ""
-    for k in sorted(body, key=lower.get):
+    for k in sorted(body, key=lambda k: lower[k]):
         if lower[k] >= distance:
             break
         g, M = geometry[k], poses[k]

@@ -24,7 +24,6 @@ import functools
 import itertools
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -38,12 +37,11 @@ from handpose.hand.model import GRASP_FINGERS, HandModel
 from handpose.tolerances import tol
 
 PAD_FIT_LENGTH = 0.03  # [m] lever arm that weighs pad directions in the wrist fit
+PAD_FIT_WEIGHT = 0.5  # weight of a pad direction in the wrist fit, relative to a fingertip's
 MAX_ITERATIONS = 100  # per finger assignment
 TOTAL_ITERATIONS = 130  # for all assignments of one grasp (bounds the time of a failure)
 MIN_ITERATIONS = 20  # an assignment is not started with fewer iterations left
-ABORT_AFTER = 30  # iterations after which a start still ABORT_ERROR away is given up
-ABORT_ERROR = 0.001  # [m]
-POLISH_ERROR = 1e-4  # [m] below this fingertip error the pads may stop improving
+ABORT_AFTER = 30  # iterations after which a start still tol.ik_abort away is given up
 DAMPING = 0.0  # [m^2] of the level-1 least squares (undamped: MAX_STEP bounds its steps)
 MAX_STEP = 0.1  # [rad or m] largest change of one coordinate per iteration
 SECONDARY_GAIN = 0.3  # fraction of the level-3 (pads, rest posture) step taken per iteration
@@ -51,6 +49,9 @@ SECONDARY_DAMPING = 1e-2  # of the pad / rest-posture level
 CLEARANCE_DAMPING = 1e-5  # of the clearance level
 UNFREEZE_EVERY = 8  # iterations after which joints frozen at a limit may leave it again
 GOOD_PAD = 0.6  # a pad within this fraction of its cone needs no more turning
+SETTLED_CLEARANCE = 0.5 * MARGIN  # [m] unless polishing, the IK stops only once every link clears this
+CLEARANCE_BONUS = 0.1  # [rad] of pad angle, that a configuration's clearance can earn in its score
+CLEARANCE_BONUS_RANGE = 0.01  # [m] clearance at which the bonus is full
 
 
 def rigid_fit(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -214,35 +215,6 @@ class HandResult:
         """{contact index: the fingertip on it}."""
         return {f.contact: f for f in self.fingertips}
 
-    def to_dict(self) -> dict[str, Any]:
-        """Return the JSON ``hand`` object."""
-        return {
-            "name": self.name,
-            "ok": self.ok,
-            "reason": self.reason,
-            "tip_radius": self.tip_radius,
-            "base_pose": np.asarray(self.base_pose).tolist(),
-            "object_pose": np.asarray(self.object_pose).tolist(),
-            "joints": dict(self.joints),
-            "fingertips": [
-                {
-                    "finger": f.finger,
-                    "frame": f.frame,
-                    "contact": f.contact,
-                    "error": f.error,
-                    "pad_angle": f.pad_angle,
-                }
-                for f in self.fingertips
-            ],
-            "min_clearance": self.min_clearance,
-            "finger_clearance": self.finger_clearance,
-            "pregrasp": self.pregrasp,
-            "iterations": self.iterations,
-            "torques": None if self.torques is None else dict(self.torques),
-            "torque_limit": self.torque_limits,
-            "torque_ok": self.torque_ok,
-        }
-
     def summary_lines(self) -> list[str]:
         """Return the lines the CLI summary shows for the hand."""
         head = "ok" if self.holds else f"FAILED: {self.reason}"
@@ -254,12 +226,13 @@ class HandResult:
             )
         if self.min_clearance is not None:
             lines.append(f"  smallest clearance of the other links: {self.min_clearance * 1000:.2f} mm")
-        if self.torques is not None:
+        torques = self.torques
+        if torques is not None:
             limits = self.torque_limits
-            j = max(self.torques, key=lambda name: abs(self.torques[name]) / limits[name])
+            j = max(torques, key=lambda name: abs(torques[name]) / limits[name])
             lines.append(
-                f"  largest joint torque: {j} {abs(self.torques[j]):.3f} N m "
-                f"({abs(self.torques[j]) / limits[j] * 100:.0f} % of its limit)"
+                f"  largest joint torque: {j} {abs(torques[j]):.3f} N m "
+                f"({abs(torques[j]) / limits[j] * 100:.0f} % of its limit)"
             )
         return lines
 
@@ -302,7 +275,9 @@ class _Attempt:
     @property
     def score(self) -> float:
         """Lower is better: the worst pad angle, with a bonus for clearance up to 1 cm."""
-        return float(self.check.pad_angles.max()) - 0.1 * min(self.check.clearance.distance, 0.01) / 0.01
+        clear = min(self.check.clearance.distance, CLEARANCE_BONUS_RANGE)
+        bonus = CLEARANCE_BONUS * clear / CLEARANCE_BONUS_RANGE
+        return float(self.check.pad_angles.max()) - bonus
 
 
 class GraspIK:
@@ -361,7 +336,7 @@ class GraspIK:
         pads = np.einsum("kij,j->ki", R, hand.spec.pad_axis)
         src = np.vstack([P, P + PAD_FIT_LENGTH * pads])
         dst = np.vstack([targets, targets + PAD_FIT_LENGTH * inward])
-        w = np.array([1.0, 1.0, 1.0, 0.5, 0.5, 0.5])
+        w = np.array([1.0, 1.0, 1.0, PAD_FIT_WEIGHT, PAD_FIT_WEIGHT, PAD_FIT_WEIGHT])
         Rw, tw = rigid_fit(src, dst, w)
         q[:7] = pin.SE3ToXYZQUAT(pin.SE3(Rw, tw))
         res = src @ Rw.T + tw - dst
@@ -405,11 +380,11 @@ class GraspIK:
             pos_err = float(np.abs(err_pos).max())
             e3 = np.concatenate([(inward - pads).ravel(), (hand.rest_v - qv)[hand.rest_mask_v]])
             secondary = float(np.linalg.norm(e3))
-            if pos_err < tol.ik_converged and (polish or worst >= 0.5 * MARGIN):
+            if pos_err < tol.ik_converged and (polish or worst >= SETTLED_CLEARANCE):
                 break
-            if it >= ABORT_AFTER and pos_err > ABORT_ERROR:
+            if it >= ABORT_AFTER and pos_err > tol.ik_abort:
                 break  # hopeless from this start: leave it to the other assignments
-            if not polish and pos_err < POLISH_ERROR:
+            if not polish and pos_err < tol.ik_polish:
                 # the pads are good enough (well inside their cone) or no longer improve
                 pad_cos = np.einsum("ki,ki->k", pads, inward)
                 polish = bool((pad_cos > self.pad_cos_good).all()) or abs(last - secondary) < tol.ik_stall
@@ -486,8 +461,8 @@ def thumb_first_orders(normals: np.ndarray, points: np.ndarray) -> list[tuple[in
     orders = []
     for k in thumbs:
         others = [i for i in range(n) if i != k]
-        for perm in itertools.permutations(others):
-            orders.append((k, *perm))
+        for first, second in itertools.permutations(others):  # the three contacts of a grasp
+            orders.append((k, first, second))
     return orders
 
 

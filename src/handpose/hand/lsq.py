@@ -15,7 +15,6 @@ import numpy as np
 from handpose.tolerances import tol
 
 FREEZE_ROUNDS = 4  # re-solves after freezing joints that a step pushes past a limit
-RELATIVE_FLOOR = 1e-12  # smallest damping, relative to the level's scale (keeps it invertible)
 
 
 @dataclass(frozen=True)
@@ -35,7 +34,7 @@ def _solve_level(
     A = level.A
     B = A @ N
     BBt = B @ B.T
-    floor = RELATIVE_FLOOR * np.trace(BBt) + 1e-300
+    floor = tol.lsq_floor * np.trace(BBt) + np.finfo(float).tiny  # > 0 also for a zero level
     M = BBt + max(level.damping, floor) * np.eye(len(BBt))
     X = np.linalg.solve(M, B)  # (B B^T + d I)^-1 B
     inc = level.gain * (N @ (X.T @ (level.e - A @ dq)))

@@ -281,7 +281,7 @@ class HandModel:
             scale = np.asarray(g.meshScale, dtype=float)
             key = (g.meshPath, tuple(scale))
             if key not in cache:
-                mesh = trimesh.load(g.meshPath, force="mesh")
+                mesh = trimesh.load_mesh(g.meshPath)
                 vertices = np.asarray(mesh.vertices) * scale
                 hull = trimesh.convex.convex_hull(vertices)
                 faces = np.asarray(mesh.faces)

@@ -9,7 +9,9 @@ from typing import Any
 import numpy as np
 
 from handpose._util import mu_text
+from handpose.core.posture import PostureResult
 from handpose.exceptions import NumericalError
+from handpose.hand.ik import HandResult
 from handpose.io.types import PlanLike, SolutionLike
 
 SCHEMA_VERSION = 3  # 3: friction grasps hold pushes (posture.push, response, push_capacity; worst_usage)
@@ -37,8 +39,7 @@ def to_dict(sol: SolutionLike) -> dict[str, Any]:
     from handpose._version import __version__
 
     obj, contacts, post = sol.object, sol.contacts, sol.posture
-    feasible = post.feasible and post.forces is not None and post.rotation is not None
-    world = np.asarray(post.forces) @ np.asarray(post.rotation).T if feasible else None
+    gaps = contacts.surface_distances
     posture: dict[str, Any] = {
         "mode": post.mode,
         "model": post.model,
@@ -72,19 +73,6 @@ def to_dict(sol: SolutionLike) -> dict[str, Any]:
                 "reason": fr.reason,
             }
         )
-    forces = []
-    for k in range(len(contacts) if feasible else 0):
-        entry: dict[str, Any] = {
-            "contact_frame": _list(post.contact_forces[k]),
-            "object_frame": _list(post.forces[k]),
-            "world_frame": _list(world[k]),
-            "magnitude": float(np.linalg.norm(post.forces[k])),
-        }
-        if post.friction is not None:
-            entry["normal_force"] = float(post.friction.normal_forces[k])
-            entry["friction_usage"] = float(post.friction.friction_usage[k])
-            entry["worst_usage"] = float(post.friction.worst_usage[k])
-        forces.append(entry)
     return {
         "schema_version": SCHEMA_VERSION,
         "handpose_version": __version__,
@@ -99,17 +87,73 @@ def to_dict(sol: SolutionLike) -> dict[str, Any]:
                 "normal": _list(contacts.normals[k]),
                 "projection_distance": float(contacts.distances[k]),
                 "surface": contacts.surface,
-                "surface_distance": float(contacts.surface_distances[k]),
+                "surface_distance": 0.0 if gaps is None else float(gaps[k]),  # None: on the mesh
                 "frame": _list(contacts.frames[k]),
             }
             for k in range(len(contacts))
         ],
         "posture": posture,
-        "forces": forces,
-        "hand": None if sol.hand is None else sol.hand.to_dict(),
+        "forces": _force_entries(post, len(contacts)),
+        "hand": None if sol.hand is None else hand_dict(sol.hand),
         "check": None if sol.check is None else sol.check.to_dict(),
         "realized": sol.realized,
         "reason": sol.reason,
+    }
+
+
+def _force_entries(post: PostureResult, n: int) -> list[dict[str, Any]]:
+    """The JSON ``forces``: each contact's force in the three frames (none if infeasible)."""
+    in_contact, in_object, rotation = post.contact_forces, post.forces, post.rotation
+    if not post.feasible or in_contact is None or in_object is None or rotation is None:
+        return []
+    world = np.asarray(in_object) @ np.asarray(rotation).T
+    entries = []
+    for k in range(n):
+        entry: dict[str, Any] = {
+            "contact_frame": _list(in_contact[k]),
+            "object_frame": _list(in_object[k]),
+            "world_frame": _list(world[k]),
+            "magnitude": float(np.linalg.norm(in_object[k])),
+        }
+        fr = post.friction
+        if fr is not None:
+            normal, usage, worst = fr.normal_forces, fr.friction_usage, fr.worst_usage
+            if normal is None or usage is None or worst is None:
+                raise NumericalError("a feasible friction posture came without its normal forces")
+            entry["normal_force"] = float(normal[k])
+            entry["friction_usage"] = float(usage[k])
+            entry["worst_usage"] = float(worst[k])
+        entries.append(entry)
+    return entries
+
+
+def hand_dict(hand: HandResult) -> dict[str, Any]:
+    """The JSON ``hand``: the configuration, its fingertips, clearances and joint torques."""
+    return {
+        "name": hand.name,
+        "ok": hand.ok,
+        "reason": hand.reason,
+        "tip_radius": hand.tip_radius,
+        "base_pose": np.asarray(hand.base_pose).tolist(),
+        "object_pose": np.asarray(hand.object_pose).tolist(),
+        "joints": dict(hand.joints),
+        "fingertips": [
+            {
+                "finger": f.finger,
+                "frame": f.frame,
+                "contact": f.contact,
+                "error": f.error,
+                "pad_angle": f.pad_angle,
+            }
+            for f in hand.fingertips
+        ],
+        "min_clearance": hand.min_clearance,
+        "finger_clearance": hand.finger_clearance,
+        "pregrasp": hand.pregrasp,
+        "iterations": hand.iterations,
+        "torques": None if hand.torques is None else dict(hand.torques),
+        "torque_limit": hand.torque_limits,
+        "torque_ok": hand.torque_ok,
     }
 
 
@@ -203,10 +247,15 @@ def plan_summary(plan: PlanLike) -> str:
             hand_text = "ok" if hand.holds else "FAIL"
         else:
             fingers, hand_text = "point fingers", "-"
-        usage = float(np.max(post.friction.friction_usage)) if post.friction is not None else float("nan")
+        fr = post.friction
+        usage = (
+            float(np.max(fr.friction_usage)) if fr is not None and fr.friction_usage is not None else math.nan
+        )
+        phi = math.degrees(post.phi) if post.phi is not None else math.nan
+        theta = math.degrees(post.theta) if post.theta is not None else math.nan
         check = "-" if sol.check is None else f"{sum(c.held for c in sol.check.cases)}/{len(sol.check.cases)}"
         lines.append(
-            f"{rank:>4} {post.cost:9.4g}  {math.degrees(post.phi):9.2f} {math.degrees(post.theta):11.2f}  "
+            f"{rank:>4} {post.cost:9.4g}  {phi:9.2f} {theta:11.2f}  "
             f"{fingers:<30} {usage:5.2f}  {hand_text:<5}  {check}"
         )
     if not plan.realized:
@@ -290,13 +339,16 @@ def summary(sol: SolutionLike) -> str:
     if post.friction is not None:
         fr = post.friction
         if post.feasible:
-            angle = math.degrees(fr.angle_to_frictionless)
+            angle = (
+                math.degrees(fr.angle_to_frictionless) if fr.angle_to_frictionless is not None else math.nan
+            )
+            ratio = post.cost / fr.frictionless_cost if post.cost is not None else math.nan
             lines.append(
                 f"friction  mu {mu_text(fr.mu)}, margin {fr.margin:g}, squeeze {fr.min_normal:g} N, "
                 f"pushes {fr.push:g} M g, {fr.response} response (holds up to {_capacity(fr.push_capacity)})"
                 + (", within the joint torque limits" if fr.torque_limited else "")
                 + ": V / paper's (Mg)^2/n = "
-                f"{post.cost / fr.frictionless_cost:.4f}; {angle:.2f} deg from the paper's posture; "
+                f"{ratio:.4f}; {angle:.2f} deg from the paper's posture; "
                 f"feasible on {fr.feasible_fraction * 100:.3g} % of directions"
             )
         else:
@@ -313,13 +365,17 @@ def summary(sol: SolutionLike) -> str:
     if post.note:
         lines.append(f"note      {post.note}")
     if post.feasible and post.forces is not None and post.contact_forces is not None:
-        fr = post.friction
+        friction = post.friction
         head = "forces [N] on the object   contact frame (X, Y, Z=normal)    mesh axes                    |f|"
-        lines.append(head + ("       f_n  usage" if fr is not None else ""))
+        lines.append(head + ("       f_n  usage" if friction is not None else ""))
         for k in range(len(contacts)):
             extra = ""
-            if fr is not None and fr.normal_forces is not None and fr.friction_usage is not None:
-                extra = f"  {fr.normal_forces[k]:8.4f}  {fr.friction_usage[k]:5.3f}"
+            if (
+                friction is not None
+                and friction.normal_forces is not None
+                and friction.friction_usage is not None
+            ):
+                extra = f"  {friction.normal_forces[k]:8.4f}  {friction.friction_usage[k]:5.3f}"
             lines.append(
                 f"  {k + 1:<24} {_vec(post.contact_forces[k])}  {_vec(post.forces[k])}  "
                 f"{np.linalg.norm(post.forces[k]):.4f}{extra}"

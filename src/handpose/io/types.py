@@ -15,6 +15,7 @@ from handpose.core.contacts import ContactSet
 from handpose.core.grasp import Grasp
 from handpose.core.posture import PostureResult
 from handpose.geometry.objects import RigidObject
+from handpose.hand.ik import HandResult
 from handpose.io.scene import Scene
 
 
@@ -32,7 +33,7 @@ class SolutionLike(Protocol):
     @property
     def posture(self) -> PostureResult: ...
     @property
-    def hand(self) -> Any: ...
+    def hand(self) -> HandResult | None: ...
     @property
     def check(self) -> Any: ...
     @property

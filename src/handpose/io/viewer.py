@@ -26,6 +26,7 @@ import numpy as np
 
 from handpose._io import write_atomic
 from handpose.io.types import PlanLike, SolutionLike
+from handpose.tolerances import tol
 
 COLORS = {
     "object": 0x8FB8DE,
@@ -171,7 +172,6 @@ function handposeAnimate(name) {{
 
 HAND_OPACITY = 0.45  # the hand must not hide the object, the arrows and the cones
 ANIMATION_PERIOD = 0.04  # [s] between the frames of a simulated motion
-STILL = 1e-4  # [m, or rad] a link moving less than this gets no animation track
 CAMERA_DIRECTION = np.array([1.2, -1.7, 1.0])  # front-right, above
 CAMERA_DISTANCE = 2.6  # [framed radii]
 
@@ -380,9 +380,9 @@ def build_scene(vis: Any, sol: SolutionLike) -> SceneInfo:
 
 
 def _moves(poses: list[np.ndarray]) -> bool:
-    """Whether a sequence of placements moves visibly (0.1 mm, or 0.1 mm at 10 cm)."""
+    """Whether a sequence of placements moves visibly (an entry by more than ``tol.view_still``)."""
     first = poses[0]
-    return any(np.abs(T - first).max() > STILL for T in poses)
+    return any(np.abs(T - first).max() > tol.view_still for T in poses)
 
 
 def _animate(vis: Any, sol: SolutionLike) -> tuple[str, ...]:
@@ -394,20 +394,22 @@ def _animate(vis: Any, sol: SolutionLike) -> tuple[str, ...]:
     import pinocchio as pin
     from meshcat.animation import Animation
 
-    names = []
-    hand = sol.hand.model if sol.hand is not None else None
+    names: list[str] = []
+    result = sol.hand
+    hand = result.model if result is not None else None
     data = hand.model.createData() if hand is not None else None
     for case in sol.check.cases:
         traj = case.trajectory
         if traj is None:
             continue
-        step = max(1, round(ANIMATION_PERIOD / max(float(np.diff(traj.times[:2])[0]), 1e-9)))
+        dt = float(traj.times[1] - traj.times[0]) if len(traj.times) > 1 else 0.0  # [s]
+        step = max(1, round(ANIMATION_PERIOD / dt)) if dt > 0 else max(1, len(traj.times))
         frames = range(0, len(traj.times), step)
         tracks = {"object": [np.asarray(traj.object_poses[i]) for i in frames]}
-        if hand is not None:
+        if hand is not None and result is not None:
             links: dict[str, list[np.ndarray]] = {f"hand/{g.name}": [] for g in hand.geometry}
             for i in frames:
-                q = hand.set_joints(np.asarray(sol.hand.q), dict(zip(traj.joints, traj.angles[i])))
+                q = hand.set_joints(np.asarray(result.q), dict(zip(traj.joints, traj.angles[i])))
                 pin.forwardKinematics(hand.model, data, q)
                 for g in hand.geometry:
                     links[f"hand/{g.name}"].append(g.pose(data))
@@ -488,7 +490,9 @@ def plan_html(plan: PlanLike) -> str:
 
     window = RecordingWindow()
     vis = Visualizer(window=window)
-    legends, options, names = [], [], []
+    legends: list[str] = []
+    options: list[str] = []
+    names: list[str] = []
     infos = []
     for rank, sol in enumerate(plan.grasps, 1):
         path = f"grasp{rank}"
