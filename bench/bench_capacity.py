@@ -30,8 +30,10 @@ MU = 0.5
 
 
 def survival(sol, step: float, top: float) -> tuple[float, str]:
-    """The largest push [M g] (a multiple of step) held along every world axis, growing per
-    axis, and why the first push beyond it on the binding axis failed.
+    """The largest push [M g] held along every world axis, and why the next one failed.
+
+    The push grows per axis in multiples of step; the reason is the first failure of the
+    push beyond it on the binding axis.
     """
     worst, why = top, "held up to --max"
     for k, axis in enumerate("xyz"):
@@ -52,8 +54,9 @@ def survival(sol, step: float, top: float) -> tuple[float, str]:
 
 
 def normal_exit(sol, g: float) -> float:
-    """The push [M g] at which the model's response first takes a contact's normal force to 0
-    (the check counts a pad below 1 % of M g as lost): a diagnostic next to the capacity.
+    """The push [M g] at which the model's response first takes a contact's normal force to 0.
+
+    The check counts a pad below 1 % of M g as lost: a diagnostic next to the capacity.
     """
     post = sol.posture
     fr = post.friction
@@ -75,11 +78,11 @@ def main() -> None:
     warnings.simplefilter("ignore")
     t0 = time.perf_counter()
     grasps = plan(Scene(object=args.object, hand="none", mu=MU), top=args.top).grasps
+    elapsed = time.perf_counter() - t0
+    print(f"{args.object}, point fingers, mu {MU}: {len(grasps)} planned grasps ({elapsed:.1f} s)")
     print(
-        f"{args.object}, point fingers, mu {MU}: {len(grasps)} planned grasps ({time.perf_counter() - t0:.1f} s)"
-    )
-    print(
-        f"{'#':>3} {'cost [N^2]':>11} {'capacity [Mg]':>14} {'fn=0 [Mg]':>11} {'survives [Mg]':>14}  first failure"
+        f"{'#':>3} {'cost [N^2]':>11} {'capacity [Mg]':>14} {'fn=0 [Mg]':>11} {'survives [Mg]':>14}"
+        "  first failure"
     )
     costs, caps, exits, held = [], [], [], []
     for i, sol in enumerate(grasps):

@@ -134,7 +134,8 @@ def decomposition_figures(path: str) -> None:
             covered |= (pts @ eq[:, :3].T + eq[:, 3] <= 1e-12).all(axis=1)
         iou = (covered & inside).sum() / max((covered | inside).sum(), 1)
         print(
-            f"{Path(path).name:>10} {len(m.faces):5d} faces  {name:>18}: {seconds:6.1f} s {len(pieces):3d} pieces "
+            f"{Path(path).name:>10} {len(m.faces):5d} faces  {name:>18}: {seconds:6.1f} s "
+            f"{len(pieces):3d} pieces "
             f"IoU {iou:.3f} union/mesh {covered.sum() / max(inside.sum(), 1):.3f}",
             flush=True,
         )

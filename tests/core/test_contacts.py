@@ -391,8 +391,9 @@ def test_a_point_between_two_cubes_goes_onto_a_cube():
 
 
 def test_a_vertex_normal_of_the_real_mesh_is_angle_weighted():
-    """At a corner of a dented (non-convex) box whose faces meet it in 1 and 2 triangles, the
-    normal is the diagonal (the plain mean of the 5 triangles' normals is tilted to (1, 2, 2)/3).
+    """At a corner of a dented box met by faces of 1 and 2 triangles, the normal is the diagonal.
+
+    The plain mean of the 5 triangles' normals would be tilted to (1, 2, 2)/3.
     """
     box = trimesh.creation.box(extents=(0.04, 0.04, 0.04)).subdivide().subdivide()
     v = np.array(box.vertices)

@@ -47,6 +47,7 @@ class RobustReference:
         self.inward = -np.asarray(grasp.contacts.normals)
 
     def states(self, u):
+        """The forces added at rest (none) and by the six pushes +-P along the world axes at u."""
         Mg = self.grasp.weight(G)
         R = rotation_to_world(u)
         arm = np.asarray(self.grasp.object.com) - np.asarray(self.grasp.reference)  # the push acts at the COM
@@ -58,6 +59,7 @@ class RobustReference:
         return out
 
     def solve(self, u):
+        """(V, (n, 3) forces) of the least-force program at push direction u (cvxpy), or (None, None)."""
         f = cp.Variable(self.L.shape[1])
         cons = [self.L @ f == np.asarray(self.grasp.wrench(u, G))]
         for d in self.states(u):
@@ -153,8 +155,10 @@ def test_no_push_is_the_model_without_pushes():
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_the_optimum_holds_its_pushes_and_costs_more(name):
-    """The global optimum keeps the planned cones in every disturbed state; it costs more than
-    without pushes, less than the fixed squeeze of one weight per finger (notes: 0.44-0.86).
+    """The global optimum keeps the planned cones in every disturbed state, at a moderate cost.
+
+    It costs more than without pushes, less than the fixed squeeze of one weight per finger
+    (notes: 0.44-0.86).
     """
     grasp = shipped(name)
     res = friction_result(grasp, 0.5, G, margin=2.0, push=P)
@@ -213,8 +217,10 @@ def test_push_capacity_matches_bisection(name):
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_push_capacity_is_the_reserve_of_the_margin(name):
-    """At a least-force optimum: capacity >= P, strictly with S > 1 when a friction cone binds;
-    with S = 1 the planned cones are the real ones and the capacity is the planned push P.
+    """At a least-force optimum the push capacity is at least the planned push P.
+
+    Strictly more with S > 1 when a friction cone binds; with S = 1 the planned cones are the
+    real ones and the capacity is the planned push P.
     """
     grasp = shipped(name)
     greater = 0

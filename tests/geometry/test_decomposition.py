@@ -102,8 +102,9 @@ def test_slivers_are_not_pieces():
 
 
 def test_the_pieces_of_a_closed_mesh_lie_on_its_surface(tmp_path, monkeypatch):
-    """Without CoACD's remeshing (a closed mesh), points of the ring's surface lie on the pieces'
-    union (where fingertips rest), not under a proud layer (~1 % of the size with remeshing).
+    """Without CoACD's remeshing (a closed mesh), the ring's surface lies on the pieces' union.
+
+    That is where fingertips rest, not under a proud layer (~1 % of the size with remeshing).
     """
     from scipy.spatial import ConvexHull
 
@@ -117,8 +118,10 @@ def test_the_pieces_of_a_closed_mesh_lie_on_its_surface(tmp_path, monkeypatch):
 
 
 def test_a_crashing_decomposition_is_retried_with_remeshing_then_refused(tmp_path, monkeypatch):
-    """CoACD runs in a child process: a crash without remeshing is retried with it; two crashes
-    are an InputError that names --surface hull (never a dead process).
+    """A CoACD crash without remeshing is retried with it; a second one is a clear InputError.
+
+    CoACD runs in a child process: two crashes are an InputError that names --surface hull
+    (never a dead process).
     """
     from handpose.exceptions import InputError
 

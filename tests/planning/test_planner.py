@@ -370,8 +370,10 @@ def test_a_fingertip_fits_a_slot_only_when_it_is_narrower():
 
 
 def test_rays_leave_the_object_through_touching_pieces_and_across_gaps():
-    """Two cubes that touch: a ray leaves through the far cube; across a ring's hole, the far wall
-    when the near one is closer than the hand can close.
+    """Rays leave through touching pieces, and across a gap the hand cannot close.
+
+    Two cubes that touch: a ray leaves through the far cube; across a ring's hole, the far
+    wall when the near one is closer than the hand can close.
     """
     import warnings
 

@@ -225,8 +225,9 @@ def test_plan_check_drops_what_falls_and_counts_it():
 
 
 def test_a_non_convex_object_is_simulated_as_its_convex_pieces(tmp_path):
-    """A ring on its real surface is simulated as its decomposition (its hole open), and holds;
-    on the hull model it is simulated as the hull, as before.
+    """A ring on its real surface is simulated as its decomposition (its hole open), and holds.
+
+    On the hull model it is simulated as the hull, as before.
     """
     import trimesh
 
