@@ -13,6 +13,21 @@ the largest difference of their results is printed:
   nearly opposite vectors;
 - the vertex-face index (``geometry.collision.MeshGeometry.vertex_faces``) of a hull,
   against ``trimesh.geometry.vertex_face_indices`` / ``Trimesh.vertex_faces``.
+
+Measured (2026-12, a loaded 2-core machine; medians, same process) and what was decided:
+
+- closest point, 13 facets per query: ours 52-57 us, trimesh closest_point + barycentric
+  ~97 us (1.7-1.8x), points alone ~130 us; same points to 7e-18 m, weights to 2e-15; trimesh's
+  weights are NaN on zero-area triangles, ours exact. Kept (vectorized over the three edges,
+  bit-identical to the former per-edge loop).
+- rotation_between: Pinocchio's FromTwoVectors is ~70x faster (1 us) but off by 3e-9 at
+  vectors 1e-4 from opposite and 1e-8 at 1e-8 (ours and scipy: 1e-16); it is called once per
+  posture, where a push near straight down is the case that matters. Replaced by scipy's
+  align_vectors (same time as the former axis-angle code, differs from it by <= 8e-15),
+  keeping the documented pi-turn for exactly opposite vectors.
+- vertex-face index: ours 0.14 ms on the egg hull, 25 ms on an 82k-face mesh; Trimesh's
+  2.0-3.2x and vertex_face_indices 1.4-2.3x that; and its padded (vertices, max degree)
+  array grows with the largest vertex fan of a scan. Kept.
 """
 
 from __future__ import annotations
