@@ -18,6 +18,7 @@ from handpose.core.grasp import (
     grasp_matrix_object,
     internal_force_basis,
     internal_forces_paper,
+    rotation_between,
     skew,
 )
 from handpose.core.posture import direction_from_angles, optimal_posture
@@ -348,3 +349,46 @@ def test_rotational_stiffness_of_the_papers_optimum():
     K = rotational_stiffness_matrix(grasp.contacts.positions, obj.com, res.forces)
     np.testing.assert_allclose(K, Mg * h * (np.eye(3) - np.outer(u, u)), atol=1e-12 * Mg * obj.size)
     assert res.rotational_stiffness == 0.0  # the free turn about the vertical
+
+
+def _rodrigues(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The turn about a x b by the angle between a and b: I + [v]x + [v]x^2 / (1 + c)."""
+    v, c = np.cross(a, b), float(a @ b)
+    V = skew(v)
+    return np.eye(3) + V + V @ V / (1.0 + c)
+
+
+unit = st.tuples(coord, coord, coord).map(np.array).filter(lambda v: np.linalg.norm(v) > 1e-3)
+
+
+@given(a=unit, b=unit)
+def test_rotation_between_is_the_smallest_turn(a, b):
+    """R is a rotation taking a to b about a x b, the Rodrigues turn by their angle."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    assume(float(a @ b) > -0.99)  # away from opposite, where 1 / (1 + c) loses digits
+    R = rotation_between(a, b)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-14)
+    assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-14)
+    np.testing.assert_allclose(R @ a, b, atol=1e-14)
+    np.testing.assert_allclose(R, _rodrigues(a, b), atol=1e-12)
+
+
+@pytest.mark.parametrize("off", [1e-4, 1e-8, 1e-12])
+def test_rotation_between_nearly_opposite_vectors_is_exact(off):
+    """Near-opposite vectors (a push near straight down) still map exactly (Pinocchio's loses ~1e-8)."""
+    a = np.array([0.0, 0.0, 1.0])
+    b = np.array([off, 0.0, -1.0]) / math.hypot(off, 1.0)
+    R = rotation_between(a, b)
+    np.testing.assert_allclose(R @ a, b, atol=1e-15)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-15)
+    # the smallest turn is about a x b = +Y: Y stays put
+    np.testing.assert_allclose(R[:, 1], [0.0, 1.0, 0.0], atol=1e-15)
+
+
+def test_rotation_between_equal_and_opposite_vectors():
+    """Equal vectors give the identity; opposite ones a pi-turn about X, or about Y when a is along X."""
+    z = np.array([0.0, 0.0, 1.0])
+    np.testing.assert_array_equal(rotation_between(z, z), np.eye(3))
+    np.testing.assert_array_equal(rotation_between(z, -z), np.diag([1.0, -1.0, -1.0]))
+    x = np.array([1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(rotation_between(x, -x), np.diag([-1.0, 1.0, -1.0]))
