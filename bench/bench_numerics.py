@@ -8,26 +8,28 @@ the largest difference of their results is printed:
   facets around one vertex as the projection calls it, against
   ``trimesh.triangles.closest_point`` (+ ``points_to_barycentric`` for the weights the normal
   needs) and against python-fcl's distance to the BVH;
-- the smallest rotation between two unit vectors (``core.grasp.rotation_between``), against
-  ``pinocchio.Quaternion.FromTwoVectors`` and scipy's ``Rotation.align_vectors``, also at
+- the smallest rotation between two unit vectors (``core.grasp.rotation_between``, now
+  scipy's ``Rotation.align_vectors`` with an explicit pi-turn for opposite vectors), against
+  ``pinocchio.Quaternion.FromTwoVectors`` and ``align_vectors`` called directly, also at
   nearly opposite vectors;
 - the vertex-face index (``geometry.collision.MeshGeometry.vertex_faces``) of a hull,
   against ``trimesh.geometry.vertex_face_indices`` / ``Trimesh.vertex_faces``.
 
 Measured (2026-12, a loaded 2-core machine; medians, same process) and what was decided:
 
-- closest point, 13 facets per query: ours 52-57 us, trimesh closest_point + barycentric
-  ~97 us (1.7-1.8x), points alone ~130 us; same points to 7e-18 m, weights to 2e-15; trimesh's
-  weights are NaN on zero-area triangles, ours exact. Kept (vectorized over the three edges,
-  bit-identical to the former per-edge loop).
-- rotation_between: Pinocchio's FromTwoVectors is ~70x faster (1 us) but off by 3e-9 at
-  vectors 1e-4 from opposite and 1e-8 at 1e-8 (ours and scipy: 1e-16); it is called once per
-  posture, where a push near straight down is the case that matters. Replaced by scipy's
-  align_vectors (same time as the former axis-angle code, differs from it by <= 8e-15),
-  keeping the documented pi-turn for exactly opposite vectors.
-- vertex-face index: ours 0.14 ms on the egg hull, 25 ms on an 82k-face mesh; Trimesh's
-  2.0-3.2x and vertex_face_indices 1.4-2.3x that; and its padded (vertices, max degree)
-  array grows with the largest vertex fan of a scan. Kept.
+- closest point, 13 facets per query: ours 52-57 us; trimesh's closest_point + barycentric
+  ~97 us (1.7-1.8x; 203 vs 350 us at load 12), its points alone ~130 us (1.3-1.4x); the same
+  points to 7e-18 m, weights to 2e-15; trimesh's weights are NaN on zero-area triangles,
+  ours exact. Kept (vectorized over the three edges, bit-identical to the former loop).
+- rotation_between: the former axis-angle code (scipy from_rotvec) took 74 us,
+  align_vectors 80 us. Pinocchio's FromTwoVectors is ~70x faster (1 us) but off by 3e-9 at
+  vectors 1e-4 from opposite and 1e-8 at 1e-8 (scipy: 1e-16); it runs once per posture,
+  where a push near straight down is the case that matters. Replaced by align_vectors
+  (differs from the former code by <= 8e-15), keeping the documented pi-turn for exactly
+  opposite vectors.
+- vertex-face index: ours 0.14 ms on the egg hull, 25-30 ms on an 82k-face mesh;
+  Trimesh.vertex_faces 1.9-3.4x and vertex_face_indices 1.3-2.5x that, and their padded
+  (vertices, max degree) array grows with the largest vertex fan of a scan. Kept.
 """
 
 from __future__ import annotations
@@ -138,7 +140,7 @@ def rotation() -> None:
     t_ours, r_ours = timed(ours, repeat=20)
     t_pin, r_pin = timed(pinocchio, repeat=20)
     t_sp, r_sp = timed(scipy, repeat=20)
-    row("rotation_between", t_ours / n)
+    row("rotation_between (align_vectors + pi-turn)", t_ours / n)
     row("pinocchio Quaternion.FromTwoVectors", t_pin / n, t_ours / n)
     row("scipy Rotation.align_vectors", t_sp / n, t_ours / n)
     d_pin = max(float(np.abs(a - b).max()) for a, b in zip(r_ours, r_pin))
