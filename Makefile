@@ -40,6 +40,7 @@ test: $(VENV)/.test
 
 bench: $(VENV)/.test
 	$(BIN)/python bench/bench_core.py
+	$(BIN)/python bench/bench_numerics.py
 	$(BIN)/python bench/bench_hand.py
 	$(BIN)/python bench/bench_friction.py
 	$(BIN)/python bench/bench_socp.py
