@@ -476,9 +476,13 @@ def test_the_screen_sees_each_candidate_once_and_refines_around_the_optimum(monk
 
 
 def test_the_hand_is_put_on_few_candidates(egg_plan):
-    """IK and torques run on the best exact candidates only: at most MAX_REALIZE * top + LOCAL_SEEDS."""
+    """IK and torques run on the best exact candidates only, not on every one optimized exactly.
+
+    The egg's plan (top 4 of 200) puts the hand on 7 candidates and optimizes 7 exactly (the
+    planner before this one: 13 and 13, the whole pipeline on each).
+    """
     from handpose.planning.planner import LOCAL_SEEDS, MAX_REALIZE
 
     st = egg_plan.stages
-    assert 1 <= st["reachable"] <= MAX_REALIZE * 4 + LOCAL_SEEDS
-    assert st["exact"] <= 40  # the bound and the budgets: a few dozen at most of the 200
+    assert len(egg_plan.grasps) == 4 <= st["reachable"] <= min(2 * 4 + 2, MAX_REALIZE * 4 + LOCAL_SEEDS)
+    assert st["exact"] <= 3 * 4
