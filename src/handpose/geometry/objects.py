@@ -283,7 +283,9 @@ def _read_mesh(path: Path) -> trimesh.Trimesh:
     except Exception as err:  # readers fail on corrupt files with internal errors: hide those
         raise MeshError(f"cannot read mesh '{path}': not a valid {kind} file", str(path)) from err
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
-        raise MeshError(f"mesh file '{path}' holds no triangles", str(path))
+        # a reader may decode garbage as an empty mesh instead of failing (trimesh parses a
+        # corrupt binary STL as text when charset_normalizer is installed)
+        raise MeshError(f"cannot read mesh '{path}': not a valid {kind} file (it holds no triangles)", str(path))
     return loaded
 
 
