@@ -2,7 +2,7 @@
 
 Run: ``make bench`` or ``.venv/bin/python bench/bench_friction.py``. On the five shipped
 objects (mu 0.5), with the pipeline's default margins (S = 2, FN = Mg) and without
-(S = 1, FN = 0), it prints:
+(S = 1, FN = 0), without pushes (the cvxpy reference has none), it prints:
 
 - the whole posture optimization (exact feasibility test, 800-direction sweep, refinement),
   median of 5 runs, with handpose's batch solver (vectorized numpy);
@@ -24,7 +24,8 @@ import numpy as np
 from handpose.core.contacts import project_contacts
 from handpose.core.grasp import build_grasp
 from handpose.friction import socp as _socp
-from handpose.friction.model import FrictionModel, optimize_posture
+from handpose.friction.model import FrictionModel
+from handpose.friction.search import optimize_posture
 from handpose.geometry.objects import load_object
 
 G = 9.81
@@ -35,18 +36,20 @@ OBJECTS = ["box", "sphere", "cylinder", "egg", "bottle"]
 class ClarabelLoopModel(FrictionModel):
     """The same model whose batches are a loop over a warm Clarabel solver (the baseline)."""
 
-    def _solve_many(self, U, accuracy):
+    def evaluate(self, U, accuracy):
+        """FrictionModel.evaluate with every direction solved by the warm Clarabel solver."""
+        p = self.program
         U = np.atleast_2d(np.asarray(U, dtype=float))
-        H = self.rows.h(U)
-        program = _socp.ConeProgram(self._P, self._c, self._G, self.rows.dims, accuracy)
+        H = p.rows.h(U)
+        program = _socp.ConeProgram(p.P, p.c, p.G, p.rows.dims, accuracy)
         feasible = np.zeros(len(U), dtype=bool)
-        Y = np.zeros((len(U), self.free_dims))
+        Y = np.zeros((len(U), p.free_dims))
         for b, h in enumerate(H):
             status, y, _, _ = program.solve(h)
             feasible[b] = status == _socp.OPTIMAL
             if feasible[b]:
                 Y[b] = y
-        base = ((U @ self.Phi_e.T) ** 2).sum(axis=1)
+        base = ((U @ p.Phi_e.T) ** 2).sum(axis=1)
         cost = np.where(feasible, (base + (Y * Y).sum(axis=1)) * self.Mg**2, np.inf)
         return feasible, cost, Y
 
@@ -87,8 +90,8 @@ def main() -> None:
         grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
         Mg = obj.mass * G
         for label, margin, fn in (("S=1, FN=0", 1.0, 0.0), ("S=2, FN=Mg", 2.0, Mg)):
-            ours = FrictionModel(grasp, MU, G, margin=margin, min_normal=fn)
-            base = ClarabelLoopModel(grasp, MU, G, margin=margin, min_normal=fn)
+            ours = FrictionModel(grasp, MU, G, margin=margin, min_normal=fn, push=0.0)
+            base = ClarabelLoopModel(grasp, MU, G, margin=margin, min_normal=fn, push=0.0)
             optimize_posture(ours)  # warm both (imports, set-up)
             optimize_posture(base)
             t_ours = timed(lambda m=ours: optimize_posture(m))

@@ -8,7 +8,12 @@ Run: ``.venv/bin/python bench/bench_socp.py`` (``--quick`` for a short run). Pri
   the throughput ratio, the largest relative difference of the fixed-posture cost and the
   feasibility verdicts that differ;
 - one fixed-posture solve: ``ConeProgram.solve`` against ``clarabel.DefaultSolver`` called
-  directly (the wrapper's overhead), warm and built afresh.
+  directly (the wrapper's overhead), warm and built afresh;
+- the two home-made kernels against the library calls they stand for: ``_spd_inverse``
+  (batched Gauss-Jordan of the KKT matrices, (d, d, B)) against numpy's batched
+  ``np.linalg.cholesky`` + ``np.linalg.inv`` and scipy's ``cholesky`` + ``cho_solve`` per
+  problem; ``_dense_csc`` against ``scipy.sparse.csc_matrix(A)`` (which drops the zeros
+  that ``ConeProgram.solve``'s in-place updates need as entries).
 
 The two are run alternately and each figure is the best of a few repeats, so that other
 load on the machine skews both alike. numpy's BLAS threads barely matter here (the
@@ -30,7 +35,8 @@ import scipy.sparse as sp
 from handpose.core.contacts import project_contacts
 from handpose.core.grasp import build_grasp
 from handpose.friction import socp as _socp
-from handpose.friction.model import FrictionModel, fibonacci_sphere
+from handpose.friction.directions import fibonacci_sphere
+from handpose.friction.model import FrictionModel
 from handpose.geometry.objects import load_object
 from handpose.tolerances import tol
 
@@ -66,7 +72,7 @@ def sweep_problem(name: str, mu: float, n: int) -> tuple[FrictionModel, np.ndarr
     grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
     model = FrictionModel(grasp, mu, margin=1.0, min_normal=0.0)
     U = fibonacci_sphere(n)
-    return model, U, model.rows.h(U)
+    return model, U, model.program.rows.h(U)
 
 
 def compare_batches(repeat: int, sizes: list[int]) -> None:
@@ -81,13 +87,14 @@ def compare_batches(repeat: int, sizes: list[int]) -> None:
         for name in OBJECTS:
             for mu in MUS:
                 model, U, H = sweep_problem(name, mu, n)
-                args = (model._P, model._c, model._G)
-                program = _socp.ConeProgram(*args, model.rows.dims, SWEEP_TOL)
+                p = model.program
+                args = (p.P, p.c, p.G)
+                program = _socp.ConeProgram(*args, p.rows.dims, SWEEP_TOL)
 
                 def loop(program=program, H=H):
                     return clarabel_loop(program, H)
 
-                def vectorized(args=args, H=H, dims=model.rows.dims):
+                def vectorized(args=args, H=H, dims=p.rows.dims):
                     return _socp.solve_batch(*args, H, dims, SWEEP_TOL)
 
                 t_loop = t_vec = math.inf
@@ -98,7 +105,7 @@ def compare_batches(repeat: int, sizes: list[int]) -> None:
                 st_v, X_v = vectorized()
                 ok_c, ok_v = st_c == _socp.OPTIMAL, st_v == _socp.OPTIMAL
                 both = ok_c & ok_v
-                base = model._base_cost(U)  # V / (Mg)^2 = |Phi_e u|^2 + |y|^2
+                base = p.base_cost(U)  # V / (Mg)^2 = |Phi_e u|^2 + |y|^2
                 V_c = base[both] + (X_c[both] ** 2).sum(axis=1)
                 V_v = base[both] + (X_v[both] ** 2).sum(axis=1)
                 worst = float(np.max(np.abs(V_v - V_c) / V_c)) if both.any() else 0.0
@@ -119,8 +126,9 @@ def compare_batches(repeat: int, sizes: list[int]) -> None:
 def compare_single(repeat: int) -> None:
     """One fixed-posture solve: our Clarabel class against Clarabel called directly."""
     model, U, H = sweep_problem("box", 0.5, 200)
-    P, c, G, dims = model._P, model._c, model._G, model.rows.dims
-    settings = _socp._clarabel_settings(_socp.TOL)
+    p = model.program
+    P, c, G, dims = p.P, p.c, p.G, p.rows.dims
+    settings = _socp._clarabel_settings(tol.cone_solve)
     cones = _socp._clarabel_cones(dims)
     Pc, Gc = sp.csc_matrix(np.triu(P)), sp.csc_matrix(G)
     direct = clarabel.DefaultSolver(Pc, c, Gc, np.zeros(len(G)), cones, settings)
@@ -137,7 +145,7 @@ def compare_single(repeat: int) -> None:
 
     def raw_fresh():  # Clarabel on dense arrays: scipy's conversions and the settings each time
         for h in H:
-            fresh = _socp._clarabel_settings(_socp.TOL)
+            fresh = _socp._clarabel_settings(tol.cone_solve)
             solver = clarabel.DefaultSolver(sp.csc_matrix(np.triu(P)), c, sp.csc_matrix(G), h, cones, fresh)
             np.array(solver.solve().x)
 
@@ -189,7 +197,7 @@ def compare_single(repeat: int) -> None:
         for key, fn in runs.items():
             t[key] = min(t[key], best_of(1, fn))
     us = {k: v / len(H) * 1e6 for k, v in t.items()}
-    print(f"one fixed-posture solve (box, mu = 0.5, tol = {_socp.TOL:g}), {len(H)} postures:")
+    print(f"one fixed-posture solve (box, mu = 0.5, tol = {tol.cone_solve:g}), {len(H)} postures:")
     print(
         f"  warm: clarabel.DefaultSolver update + solve {us['raw_warm']:6.1f} us, "
         f"ConeProgram.solve {us['ours_warm']:6.1f} us ({us['ours_warm'] / us['raw_warm']:.2f}x)"
@@ -206,6 +214,64 @@ def compare_single(repeat: int) -> None:
     )
 
 
+def _kkt_matrices(d: int, B: int, rng: np.random.Generator) -> np.ndarray:
+    """(d, d, B) symmetric positive definite matrices like the batch solver's, W^-1 G of m = 3 d rows."""
+    WG = rng.normal(size=(d, 3 * d, B))
+    return np.einsum("imb,jmb->ijb", WG, WG) + 1e-13 * np.eye(d)[:, :, None]
+
+
+def compare_kernels(repeat: int) -> None:
+    """``_spd_inverse`` and ``_dense_csc`` against numpy / scipy, in the same process."""
+    import scipy.linalg as la
+
+    rng = np.random.default_rng(0)
+    print("batched SPD inverse of the KKT matrices (d, d, B), per matrix:")
+    for d in (3, 6, 9):  # free variables of 3, 4 and 5 contacts
+        for B in (800, 8192):
+            K = _kkt_matrices(d, B, rng)
+            Kb = np.ascontiguousarray(K.transpose(2, 0, 1))
+
+            def ours(K=K):
+                return _socp._spd_inverse(K)
+
+            def numpy_batched(Kb=Kb):  # cholesky to tell the non-definite ones, then the inverse
+                np.linalg.cholesky(Kb)
+                return np.linalg.inv(Kb)
+
+            def scipy_loop(Kb=Kb, d=d):
+                eye = np.eye(d)
+                return [la.cho_solve(la.cho_factor(k), eye) for k in Kb]
+
+            t = dict.fromkeys(("ours", "numpy", "scipy"), math.inf)
+            for _ in range(repeat):
+                t["ours"] = min(t["ours"], best_of(1, ours))
+                t["numpy"] = min(t["numpy"], best_of(1, numpy_batched))
+                if B <= 800:
+                    t["scipy"] = min(t["scipy"], best_of(1, scipy_loop))
+            err = float(np.abs(ours()[0].transpose(2, 0, 1) - numpy_batched()).max())
+            scipy_text = f"{t['scipy'] / B * 1e6:6.2f} us" if B <= 800 else "   (not run)"
+            print(
+                f"  d = {d}, B = {B:>4}: _spd_inverse {t['ours'] / B * 1e6:6.2f} us, "
+                f"np.linalg.cholesky + inv {t['numpy'] / B * 1e6:6.2f} us "
+                f"({t['numpy'] / t['ours']:.2f}x), scipy cho_factor + cho_solve loop {scipy_text}; "
+                f"max |difference| {err:.1e}"
+            )
+    print("dense matrix to CSC (Clarabel's input), per matrix:")
+    n = 2000
+    for m, d in ((9, 3), (63, 3), (64, 4)):  # the sweep's G, with pushes, a margin program's
+        A = rng.normal(size=(m, d))
+        A[::4] = 0.0  # zeros, which scipy drops and Clarabel's updates need
+        t_ours = t_sp = math.inf
+        for _ in range(repeat):
+            t_ours = min(t_ours, best_of(1, lambda A=A: [_socp._dense_csc(A) for _ in range(n)]))
+            t_sp = min(t_sp, best_of(1, lambda A=A: [sp.csc_matrix(A) for _ in range(n)]))
+        print(
+            f"  {m} x {d}: _dense_csc {t_ours / n * 1e6:6.1f} us ({_socp._dense_csc(A).nnz} entries), "
+            f"scipy.sparse.csc_matrix {t_sp / n * 1e6:6.1f} us ({sp.csc_matrix(A).nnz} entries) "
+            f"-> {t_sp / t_ours:.2f}x"
+        )
+
+
 def main() -> None:
     """Run the benchmark and print the figures."""
     quick = "--quick" in sys.argv
@@ -216,6 +282,7 @@ def main() -> None:
     )
     compare_batches(2 if quick else 3, [800] if quick else SIZES)
     compare_single(3 if quick else 5)
+    compare_kernels(3 if quick else 5)
 
 
 if __name__ == "__main__":

@@ -133,7 +133,8 @@ def test_every_friction_entry_point_reads_the_margins_from_the_rules_module(monk
     """Change the default margins in inputs.py: FrictionModel, friction_result and solve all follow."""
     from handpose.core.contacts import project_contacts
     from handpose.core.grasp import build_grasp
-    from handpose.friction.model import FrictionModel, friction_result
+    from handpose.friction.model import FrictionModel
+    from handpose.friction.result import friction_result
     from handpose.geometry.objects import load_object
 
     monkeypatch.setattr(inputs, "DEFAULT_MARGIN", 3.0)

@@ -21,7 +21,9 @@ from handpose.exceptions import (
     UnknownName,
     Unrealizable,
 )
-from handpose.friction.model import ForceBatch, ForceSolution, FrictionModel, friction_result
+from handpose.friction.model import FrictionModel
+from handpose.friction.result import friction_result
+from handpose.friction.solution import ForceBatch, ForceSolution
 from handpose.geometry.objects import RigidObject, load_object, shipped_objects
 from handpose.hand.ik import HandResult, solve_hand
 from handpose.hand.torques import torque_map

@@ -188,7 +188,7 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
     depend on the posture: the wrist is free), and the hand is turned with the object to
     the new posture. When that search finds nothing, the first posture is kept and judged.
     """
-    from handpose.friction.model import friction_result
+    from handpose.friction.result import friction_result
     from handpose.hand.torques import torque_map
     from handpose.tolerances import tol
 
@@ -216,7 +216,7 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
             tau = tm.torques(posture.push_direction, g, posture.forces)
     if posture.friction is not None and posture.feasible:
         posture = _with_hand_capacity(posture, tm, g)
-    hand = hand.with_torques(dict(zip(tm.joints, tau.tolist())), tol.cone_solve)
+    hand = hand.with_torques(dict(zip(tm.joints, tau.tolist())), tol.torque_slack)
     pushed = _pushed_torques(posture, tm, g)
     if hand.holds and pushed is not None:
         j, value, limit = pushed
@@ -242,7 +242,7 @@ def _pushed_torques(posture: PostureResult, tm: Any, g: float) -> tuple[str, flo
     tau = np.array([tm.torques(u, g, f) for f in states])
     ratio = np.abs(tau).max(axis=0) / tm.limits
     k = int(np.argmax(ratio))
-    if ratio[k] <= 1 + tol.cone_solve:
+    if ratio[k] <= 1 + tol.torque_slack:
         return None
     return tm.joints[k], float(np.abs(tau[:, k]).max()), float(tm.limits[k])
 
@@ -287,7 +287,7 @@ def _over_limits(posture: PostureResult, tm: Any, g: float) -> bool:
     states = [np.asarray(posture.forces)]
     if posture.friction is not None and posture.friction.push > 0:
         states += list(_disturbed_model(posture, tm, g).disturbed_forces(u, posture.forces))
-    return any(bool((np.abs(tm.torques(u, g, f)) > tm.limits * (1 + tol.cone_solve)).any()) for f in states)
+    return any(bool((np.abs(tm.torques(u, g, f)) > tm.limits * (1 + tol.torque_slack)).any()) for f in states)
 
 
 def _with_hand_capacity(posture: PostureResult, tm: Any, g: float) -> PostureResult:
@@ -300,7 +300,7 @@ def _with_hand_capacity(posture: PostureResult, tm: Any, g: float) -> PostureRes
 def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
     given = None if scene.posture is None else tuple(math.radians(a) for a in scene.posture)
     if scene.mu is not None:
-        from handpose.friction.model import friction_result
+        from handpose.friction.result import friction_result
 
         margin, min_normal, push = planning_margins(scene, grasp.weight(g))
         return friction_result(grasp, scene.mu, g, given, margin=margin, min_normal=min_normal, push=push)

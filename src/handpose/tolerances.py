@@ -54,7 +54,8 @@ class Tolerances:
         angle: slack [rad] on the ranges of the posture angles (phi in [0, pi] ...).
         rank: singular value, relative to the largest, below which a matrix direction
             counts as null (rank decisions, pseudo-inverses).
-        cone_solve: relative accuracy of the exact cone programs (forces at a posture).
+        cone_solve: relative accuracy of the exact cone programs (forces at a posture, the
+            margin programs, every single Clarabel solve).
         cone_sweep: relative accuracy of the posture sweep, which only ranks directions.
         cone_margin: friction-cone margin (in units of Mg, over pushes and squeezes with
             |(u, a)| <= 1) above which a grasp counts as able to hold. The margin is the
@@ -85,6 +86,28 @@ class Tolerances:
         plan_reach: [m] margin below ``ik_position`` that a planned grasp's fingertip errors
             keep (a solve accepts errors below ``ik_position``).
         plan_pad: [rad] margin inside the pad cone that a planned grasp's contacts keep.
+        torque_slack: relative slack on a joint's torque limit: ``|tau| <= limit (1 + slack)``
+            holds it (the forces come from the cone solvers, accurate to ``cone_solve``).
+        zero_stiffness: smallest eigenvalue of the grasp's rotational stiffness, relative to
+            the forces times the largest lever arm, below which the stiffness counts as 0.
+        allowed_direction: distance of a unit push direction from the directions that
+            frictionless contacts allow (a subspace) below which it lies in them.
+        no_tangential: friction limit ``mu f_n``, relative to the largest force entry (or
+            Mg), below which a contact counts as carrying no tangential force (usage 0).
+        ray_boundary: slack, relative to a cone block's largest entry, within which a
+            point of a push's ray counts as on the cone's boundary (push capacity).
+        cone_safe: accuracy at which an almost-solved (Clarabel) or stalled (batch) cone
+            program's answer is still accepted.
+        cone_retry: accuracy a Clarabel solve that stalled short of a tighter one is
+            retried at (Clarabel's own default).
+        ipm_floor: floor under square roots and divisions of nonnegative quantities in the
+            batch interior-point solver.
+        ipm_interior: how far inside the cones the batch solver's start must be, else it
+            is shifted in.
+        ipm_regularization: diagonal regularization of the batch solver's reduced KKT
+            matrix, relative to its trace over its size.
+        ipm_refine_below: share of the starting complementarity below which the batch
+            solver refines its KKT solves.
     """
 
     contact_distance: float = 0.10
@@ -122,6 +145,18 @@ class Tolerances:
     plan_clearance: float = 0.01
     plan_reach: float = 5e-5
     plan_pad: float = 0.01
+    torque_slack: float = 1e-9
+    zero_stiffness: float = 1e-9
+    # friction/
+    allowed_direction: float = 1e-9
+    no_tangential: float = 1e-9
+    ray_boundary: float = 1e-9
+    cone_safe: float = 1e-6
+    cone_retry: float = 1e-8
+    ipm_floor: float = 1e-300
+    ipm_interior: float = 1e-8
+    ipm_regularization: float = 1e-13
+    ipm_refine_below: float = 1e-5
 
 
 tol = Tolerances()

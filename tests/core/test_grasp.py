@@ -316,7 +316,7 @@ def _torque_about_com(points, com, forces, rotvec):
 def test_rotational_stiffness_matches_a_finite_difference_rotation():
     """K = (sum f.r) I - sym(sum f r^T) equals -d(torque)/d(rotation) with the forces held fixed."""
     from handpose.core.grasp import rotational_stiffness_matrix
-    from handpose.friction.model import friction_result
+    from handpose.friction.result import friction_result
 
     for name, mu in (("box", None), ("box", 0.5), ("egg", 0.8), ("bottle", 0.5)):
         obj = load_object(name)

@@ -13,7 +13,8 @@ from handpose.core.contacts import project_contacts
 from handpose.core.grasp import build_grasp
 from handpose.exceptions import InputError
 from handpose.friction import socp as _socp
-from handpose.friction.model import FrictionModel, fibonacci_sphere
+from handpose.friction.directions import fibonacci_sphere
+from handpose.friction.model import FrictionModel
 from handpose.geometry.objects import load_object
 from tests.conftest import SHIPPED
 
@@ -215,10 +216,14 @@ def test_solvers_agree_on_the_friction_problems_of_the_shipped_objects():
         for mu in (0.2, 0.5, 1.0):
             model = FrictionModel(grasp, mu, margin=1.0, min_normal=0.0)
             U = fibonacci_sphere(300)
-            H = model.rows.h(U)
-            status_b, Y_b = _socp.solve_batch(model._P, model._c, model._G, H, model.rows.dims)
-            program = _socp.ConeProgram(model._P, model._c, model._G, model.rows.dims)
-            base = model._base_cost(U)
+            H = model.program.rows.h(U)
+            status_b, Y_b = _socp.solve_batch(
+                model.program.P, model.program.c, model.program.G, H, model.program.rows.dims
+            )
+            program = _socp.ConeProgram(
+                model.program.P, model.program.c, model.program.G, model.program.rows.dims
+            )
+            base = model.program.base_cost(U)
             for b, h in enumerate(H):
                 status, y, _, _ = program.solve(h)
                 assert status == status_b[b] and status in (_socp.OPTIMAL, _socp.INFEASIBLE)
@@ -287,3 +292,14 @@ def test_a_stalled_clarabel_solve_is_retried():
     status, x, _, _ = _socp.ConeProgram(P, c, G, dims).solve(H[15])
     assert ref_status == "optimal" and status == _socp.OPTIMAL
     assert value(P, c, x) == pytest.approx(ref_value, rel=VALUE_REL)
+
+
+def test_single_solves_default_to_the_tolerances_object():
+    """Clarabel's single solves use tol.cone_solve (tolerances.py), not a constant of their own."""
+    import inspect
+
+    from handpose.tolerances import tol
+
+    for fn in (_socp.ConeProgram.__init__, _socp.solve_one, _socp.solve_batch):
+        assert inspect.signature(fn).parameters["tol"].default == tol.cone_solve
+    assert not hasattr(_socp, "TOL") and not hasattr(_socp, "SAFE_TOL")

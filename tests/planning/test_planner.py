@@ -417,7 +417,7 @@ def test_the_too_large_reason_names_the_objects_width_in_its_scaled_size(tmp_pat
 
 def test_the_screen_runs_in_chunks_with_the_answer_of_one_batch(monkeypatch, box_plan):
     """Screened SCREEN_CHUNK candidates at a time (memory bounded by the chunk), the plan is unchanged."""
-    import handpose.friction.model as friction
+    import handpose.friction.search as friction
     import handpose.planning.planner as planner
     from handpose.io.report import plan_json
 

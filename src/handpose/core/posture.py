@@ -206,7 +206,7 @@ class PostureResult:
         K = rotational_stiffness_matrix(points, com, self.forces)
         smallest = float(np.linalg.eigvalsh(K)[0])
         scale = float(np.abs(self.forces).sum() * np.linalg.norm(points - com, axis=1).max())
-        return 0.0 if abs(smallest) <= tol.cone_solve * scale else smallest
+        return 0.0 if abs(smallest) <= tol.zero_stiffness * scale else smallest
 
     def residual(self) -> float:
         """Return the force/torque imbalance of the forces against gravity [N, N m]."""
@@ -278,11 +278,11 @@ def numeric_direction(grasp: Grasp, g: float = DEFAULT_GRAVITY) -> np.ndarray:
     phis = np.linspace(0.0, math.pi / 2, 7)  # V(u) = V(-u): half the sphere suffices
     thetas = np.linspace(-math.pi, math.pi, 12, endpoint=False)
     starts = sorted((f(np.array([p, t]))[0], p, t) for p in phis for t in thetas)[:4]
-    best = None
-    for _, p, t in starts:
-        res = minimize(f, np.array([p, t]), jac=True, method="BFGS", options={"gtol": NUMERIC_GTOL})
-        if best is None or res.fun < best.fun:
-            best = res
+    found = [
+        minimize(f, np.array([p, t]), jac=True, method="BFGS", options={"gtol": NUMERIC_GTOL})
+        for _, p, t in starts
+    ]
+    best = min(found, key=lambda res: res.fun)  # the first of the least
     u = direction_from_angles(*best.x)
     d = grasp.contacts.centroid - np.asarray(grasp.object.com)
     if u @ d < 0:

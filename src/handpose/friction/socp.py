@@ -20,6 +20,7 @@ import clarabel
 import numpy as np
 
 from handpose.exceptions import InputError
+from handpose.tolerances import tol as _tol
 
 OPTIMAL, INFEASIBLE, MAX_ITERATIONS, NUMERICAL, UNBOUNDED = 0, 1, 2, 3, 4
 STATUS = {
@@ -30,12 +31,12 @@ STATUS = {
     UNBOUNDED: "unbounded",
 }
 
-TOL = 1e-9  # default relative tolerance of the residuals, the duality gap and the certificates
-SAFE_TOL = 1e-6  # an almost-solved (Clarabel) or stalled (batch) answer is accepted this accurate
+# The accuracies (tolerances.py): tol.cone_solve by default (of the residuals, the duality gap
+# and the certificates); tol.cone_safe for an almost-solved (Clarabel) or stalled (batch)
+# answer; tol.cone_retry for a Clarabel solve that stalled short of a tighter one.
 ITER_MAX = 60  # interior-point iterations before giving up (both solvers)
-RETRY_TOL = 1e-8  # Clarabel's default tolerance: a solve that stalls short of a tighter one is retried at it
 
-# Clarabel's answer to ours. "Almost" means its reduced tolerances, which are set to SAFE_TOL.
+# Clarabel's answer to ours. "Almost" means its reduced tolerances, which are set to tol.cone_safe.
 _FROM_CLARABEL = {
     clarabel.SolverStatus.Solved: OPTIMAL,
     clarabel.SolverStatus.AlmostSolved: OPTIMAL,
@@ -96,7 +97,9 @@ def _runs(dims: np.ndarray) -> list[tuple[int, int]]:
 def _dense_csc(A: np.ndarray, upper: bool = False) -> Any:
     """A (or its upper triangle, for Clarabel's P) in CSC form, zeros kept as entries.
 
-    Built from its index arrays: about ten times faster than scipy's dense conversion.
+    Built from its index arrays. ``scipy.sparse.csc_matrix(A)`` drops the zeros, which
+    :meth:`ConeProgram.solve` needs as entries to update the values in place, and is 1.4-2x
+    slower on these small matrices (``bench/bench_socp.py``, kernels).
     """
     m, d = A.shape
     if upper:
@@ -124,7 +127,7 @@ def _clarabel_settings(tol: float) -> clarabel.DefaultSettings:
     settings.tol_gap_abs = settings.tol_gap_rel = tol
     settings.tol_feas = tol
     settings.tol_infeas_abs = settings.tol_infeas_rel = tol
-    loose = max(SAFE_TOL, tol)
+    loose = max(_tol.cone_safe, tol)
     settings.reduced_tol_gap_abs = settings.reduced_tol_gap_rel = loose
     settings.reduced_tol_feas = loose
     settings.reduced_tol_infeas_abs = settings.reduced_tol_infeas_rel = loose
@@ -165,12 +168,12 @@ class ConeProgram:
         InputError: shapes that do not fit together.
     """
 
-    def __init__(self, P: Any, c: Any, G: Any, dims: Any, tol: float = TOL):
+    def __init__(self, P: Any, c: Any, G: Any, dims: Any, tol: float = _tol.cone_solve):
         P, c, G, dims = _check(P, c, G, dims)
         self.m, self.d = G.shape
         self._p_cols, self._p_rows = np.nonzero(np.tri(self.d, dtype=bool))  # as _dense_csc(upper)
         self._settings = _clarabel_settings(tol)
-        self._retry = _clarabel_settings(RETRY_TOL) if tol < RETRY_TOL else None
+        self._retry = _clarabel_settings(_tol.cone_retry) if tol < _tol.cone_retry else None
         self._solver = clarabel.DefaultSolver(
             _dense_csc(P, upper=True),
             c,
@@ -211,7 +214,7 @@ class ConeProgram:
         sol = self._solver.solve()
         status = _FROM_CLARABEL.get(sol.status, NUMERICAL)
         if status in (NUMERICAL, MAX_ITERATIONS) and self._retry is not None:
-            # its last iterations lost accuracy before reaching tol: settle for RETRY_TOL
+            # its last iterations lost accuracy before reaching tol: settle for tol.cone_retry
             self._solver.update(settings=self._retry)
             sol = self._solver.solve()
             status = _FROM_CLARABEL.get(sol.status, NUMERICAL)
@@ -226,7 +229,12 @@ class ConeProgram:
 
 
 def solve_one(
-    P: np.ndarray, c: np.ndarray, G: np.ndarray, h: np.ndarray, dims: np.ndarray, tol: float = TOL
+    P: np.ndarray,
+    c: np.ndarray,
+    G: np.ndarray,
+    h: np.ndarray,
+    dims: np.ndarray,
+    tol: float = _tol.cone_solve,
 ) -> tuple[int, np.ndarray, np.ndarray, int]:
     """Solve one problem with Clarabel; return (status, x, z, iterations) as ConeProgram.solve."""
     return ConeProgram(P, c, G, dims, tol).solve(h)
@@ -239,10 +247,10 @@ def solve_one(
 # a block, viewed as (n, q, B): a few numpy calls then treat every cone of every problem.
 # Small per-problem products are einsum calls (about twice as fast as broadcasting).
 
-_TINY = 1e-300  # floor under square roots and divisions of quantities that are >= 0
-_INTERIOR = 1e-8  # the start is shifted into K unless this far inside
-_REG = 1e-13  # diagonal regularization of the reduced KKT matrix, relative to its trace
-_REFINE_BELOW = 1e-5  # KKT solves are refined once mu fell below this share of its start
+_TINY = _tol.ipm_floor  # floor under square roots and divisions of quantities that are >= 0
+_INTERIOR = _tol.ipm_interior  # the start is shifted into K unless this far inside
+_REG = _tol.ipm_regularization  # diagonal regularization of the reduced KKT matrix, relative to its trace
+_REFINE_BELOW = _tol.ipm_refine_below  # KKT solves are refined once mu fell below this share of its start
 _REFINE_STEPS = 2  # refinement steps: with one the last iterations may stall
 _STEP_FRACTION = 0.99  # of the step to the cone boundary
 _STALL = 5  # iterations without a better iterate that count as a stall
@@ -335,9 +343,9 @@ class _Scaling:
                 np.multiply(a, np.einsum("nqb,inq->inb", Jv, Gg)[:, :, None], out=Og)
                 Og -= np.einsum("nqb,inq->inqb", eJ, Gg)
             else:
-                Gg = Gt[:, o : o + n * q].reshape(d, n, q, self.B)
-                np.multiply(a, np.einsum("nqb,inqb->inb", Jv, Gg)[:, :, None], out=Og)
-                Og -= eJ * Gg
+                Gb = Gt[:, o : o + n * q].reshape(d, n, q, self.B)
+                np.multiply(a, np.einsum("nqb,inqb->inb", Jv, Gb)[:, :, None], out=Og)
+                Og -= eJ * Gb
         return out
 
     def rate(self, D: np.ndarray) -> np.ndarray:
@@ -392,7 +400,11 @@ def _shift_interior(sz: np.ndarray, layout: _Layout) -> None:
 def _spd_inverse(K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inverses of the symmetric positive definite K (d, d, B), and which were (B,).
 
-    Gauss-Jordan elimination without pivoting, which is stable for such matrices.
+    Gauss-Jordan elimination without pivoting, which is stable for such matrices, on the
+    whole batch at once. Kept over numpy's batched ``cholesky`` (to tell the non-definite
+    ones) + ``inv``: 2-7x faster for d = 3-9 and B = 800-8192, and no exception for a batch
+    holding one non-definite matrix; scipy's ``cho_solve`` per matrix is ~100x slower
+    (``bench/bench_socp.py``, kernels).
     """
     d, _, B = K.shape
     A = np.zeros((d, 2 * d, B))
@@ -451,7 +463,12 @@ class _KKT:
 
 
 def solve_batch(
-    P: np.ndarray, c: np.ndarray, G: np.ndarray, H: np.ndarray, dims: np.ndarray, tol: float = TOL
+    P: np.ndarray,
+    c: np.ndarray,
+    G: np.ndarray,
+    H: np.ndarray,
+    dims: np.ndarray,
+    tol: float = _tol.cone_solve,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Solve the problems sharing P, c and the cones, one per row h of H.
 
@@ -558,7 +575,7 @@ def _ipm(
     since = np.zeros(B, dtype=np.int64)  # iterations since best improved
     mu0 = None
     broken = np.zeros(B, dtype=bool)
-    safe = max(SAFE_TOL, tol)
+    safe = max(_tol.cone_safe, tol)
     gnorm2 = G.norm2()
     for _ in range(ITER_MAX):
         s, z = sz
@@ -615,7 +632,7 @@ def _ipm(
             cc = cc[:, keep]
             G = G.keep(keep)
             if not G.shared:
-                gnorm2 = gnorm2[keep]
+                gnorm2 = np.asarray(gnorm2)[keep]
         n = x.shape[1]
         W = _Scaling(layout, sz)
         lam = W.lam

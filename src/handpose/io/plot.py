@@ -64,16 +64,16 @@ def posture_map(sol: SolutionLike, n_theta: int | None = None, n_phi: int | None
     from handpose.core.posture import angles_of, closed_form_direction
 
     grasp, post = sol.grasp, sol.posture
-    friction = post.friction is not None
+    fr = post.friction
+    friction = fr is not None
     n_theta = n_theta or (121 if friction else 361)
     n_phi = n_phi or (61 if friction else 181)
     theta = np.linspace(-math.pi, math.pi, n_theta)
     phi = np.linspace(0.0, math.pi, n_phi)
     U = _directions(phi, theta)
-    if friction:
+    if fr is not None:
         from handpose.friction.model import FrictionModel
 
-        fr = post.friction
         model = FrictionModel(
             grasp, fr.mu, post.gravity, margin=fr.margin, min_normal=fr.min_normal, push=fr.push
         )

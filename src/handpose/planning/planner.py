@@ -14,7 +14,7 @@
    constants. Without a hand: the same opposition with a spacing relative to the object's
    size, and a share of fully random triples (point fingers need no opposition).
 2. **Screen** every candidate at once: the least cost over a coarse set of postures, one
-   batched cone program for all (:func:`handpose.friction.model.least_costs`); candidates that
+   batched cone program for all (:func:`handpose.friction.search.least_costs`); candidates that
    hold at no coarse posture are dropped.
 3. **Exact** global posture optimization, best screened first, for every candidate whose
    screened cost is within ``EXACT_WITHIN`` of the best exact cost so far (the screen is
@@ -445,7 +445,9 @@ def plan(
             candidates or seed.
     """
     from handpose.core.grasp import build_grasp
-    from handpose.friction.model import FrictionModel, fibonacci_sphere, least_costs, optimize_posture
+    from handpose.friction.directions import fibonacci_sphere
+    from handpose.friction.model import FrictionModel
+    from handpose.friction.search import least_costs, optimize_posture
     from handpose.geometry.objects import load_object
     from handpose.pipeline import (
         POINT_FINGER_RADIUS,
