@@ -27,9 +27,11 @@ null space (three variables for three contacts). Because the two parts are ortho
 
 a second-order-cone program in a alone (:mod:`handpose.friction.socp`).
 
-Contacts with mu = 0 carry no tangential force: those equalities are eliminated exactly,
-which may restrict the feasible directions to a plane, a line, or nothing. Each contact's
-cone is scaled so that the solver's tolerance is relative to its normal force, whatever mu.
+Contacts with mu = 0 carry no tangential force: those equalities are eliminated exactly
+(:mod:`handpose.friction.program`), which may restrict the feasible directions to a plane, a
+line, or nothing. Each contact's cone is scaled so that the solver's tolerance is relative to
+its normal force, whatever mu. The posture minimizing V over all gravity directions is
+:mod:`handpose.friction.search`'s.
 """
 
 from __future__ import annotations

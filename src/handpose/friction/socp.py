@@ -98,7 +98,7 @@ def _dense_csc(A: np.ndarray, upper: bool = False) -> Any:
     """A (or its upper triangle, for Clarabel's P) in CSC form, zeros kept as entries.
 
     Built from its index arrays. ``scipy.sparse.csc_matrix(A)`` drops the zeros, which
-    :meth:`ConeProgram.solve` needs as entries to update the values in place, and is 1.4-2x
+    :meth:`ConeProgram.solve` needs as entries to update the values in place, and is 1.3-2x
     slower on these small matrices (``bench/bench_socp.py``, kernels).
     """
     m, d = A.shape
@@ -402,8 +402,8 @@ def _spd_inverse(K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     Gauss-Jordan elimination without pivoting, which is stable for such matrices, on the
     whole batch at once. Kept over numpy's batched ``cholesky`` (to tell the non-definite
-    ones) + ``inv``: 2-7x faster for d = 3-9 and B = 800-8192, and no exception for a batch
-    holding one non-definite matrix; scipy's ``cho_solve`` per matrix is ~100x slower
+    ones) + ``inv``: 1.4-12x faster for d = 3-9 and B = 800-8192, and no exception for a batch
+    holding one non-definite matrix; scipy's ``cho_solve`` per matrix is 15-150x slower
     (``bench/bench_socp.py``, kernels).
     """
     d, _, B = K.shape
