@@ -285,7 +285,8 @@ def _read_mesh(path: Path) -> trimesh.Trimesh:
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         # a reader may decode garbage as an empty mesh instead of failing (trimesh parses a
         # corrupt binary STL as text when charset_normalizer is installed)
-        raise MeshError(f"cannot read mesh '{path}': not a valid {kind} file (it holds no triangles)", str(path))
+        message = f"cannot read mesh '{path}': not a valid {kind} file (it holds no triangles)"
+        raise MeshError(message, str(path))
     return loaded
 
 
