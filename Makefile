@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 OUT    ?= out
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench lint docs clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -17,6 +17,11 @@ $(VENV)/.demo: pyproject.toml | $(BIN)/python
 
 $(VENV)/.test: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install -q -e '.[test,plot,sim,batch]'
+	touch $@
+
+# docs needs the package (mkdocstrings reads its source) and the docs extra
+$(VENV)/.docs: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install -q -e '.[docs]'
 	touch $@
 
 # the demo scenes: each gives out/<scene>.json, .html (3-D page) and .png (posture map); the
@@ -50,9 +55,15 @@ bench: $(VENV)/.test
 	$(BIN)/python bench/bench_first_run.py
 
 lint: $(VENV)/.test
-	$(BIN)/python -m pip install -q ruff
-	$(BIN)/ruff check src tests bench objects
-	$(BIN)/ruff format --check src tests bench objects
+	$(BIN)/python -m pip install -q ruff mypy
+	$(BIN)/ruff check src tests bench objects docs/hooks
+	$(BIN)/ruff format --check src tests bench objects docs/hooks
+	$(BIN)/mypy src
+
+# the documentation site, into site/ (open site/index.html); --strict: a warning (a broken
+# link or anchor, a name the API reference cannot resolve) fails the build
+docs: $(VENV)/.docs
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 clean:
-	rm -rf $(OUT) build dist .pytest_cache
+	rm -rf $(OUT) build dist site .pytest_cache

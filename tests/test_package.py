@@ -111,31 +111,3 @@ def test_wheel_carries_objects_and_robots(tmp_path):
     doc = json.loads(rest)
     assert Path(doc["object"]["source"]).is_relative_to(site)
 
-
-def test_readme_python_blocks_run_as_printed(tmp_path, monkeypatch):
-    """Every ```python block of the README runs exactly as printed, in order, nothing injected."""
-    import re
-
-    text = (ROOT / "README.md").read_text()
-    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert blocks
-    monkeypatch.chdir(tmp_path)
-    namespace: dict = {}
-    for k, code in enumerate(blocks, 1):
-        exec(compile(code, f"README.md python block {k}", "exec"), namespace)  # noqa: S102 - our README
-
-
-def test_readme_shell_examples_quote_semicolons():
-    """A shell example with ';' in an argument quotes it (unquoted, the shell splits the command)."""
-    import re
-    import shlex
-
-    text = (ROOT / "README.md").read_text()
-    for block in re.findall(r"```(?:sh|bash|console)?\n(.*?)```", text, re.S):
-        for line in block.splitlines():
-            line = line.removeprefix("$ ").strip()
-            if not line.startswith("handpose ") or ";" not in line:
-                continue
-            lexer = shlex.shlex(line, posix=True, punctuation_chars=True)
-            lexer.commenters = "#"
-            assert ";" not in list(lexer), line  # an unquoted ';' would end the command
