@@ -224,6 +224,14 @@ def test_runner_fails_on_a_failing_command(tmp_path):
     wrong = Block(page, 1, "console", "$ handpose objects\nbox        a sphere\n", True, None)
     with pytest.raises(AssertionError, match="did not print"):
         run_block(wrong, tmp_path, {})
+    with pytest.raises(handpose.UnknownName):
+        run_block(
+            Block(page, 1, "python", "import handpose\nhandpose.load_object('nope')\n", True, None),
+            tmp_path,
+            {},
+        )
+    with pytest.raises(handpose.InputError):
+        run_block(Block(page, 1, "toml", "object = 'box'\ncolour = 1\n", True, None), tmp_path, {})
     with pytest.raises(AssertionError, match="not a handpose command"):
         split_command("make demo", "page.md:1")
     with pytest.raises(AssertionError, match="punctuation"):
@@ -364,3 +372,32 @@ def test_architecture_module_table_lists_every_module():
         name = ".".join(("handpose", *(parts[:-1] if parts[-1] == "__init__" else parts)))
         doc = ast.get_docstring(ast.parse(path.read_text()))
         assert f"| `{name}` | " in table and doc, name
+
+
+def _named(text: str, key: str) -> bool:
+    return any(f"`{key}{end}" in text for end in ("`", "[]`", ": "))
+
+
+@pytest.mark.slow
+def test_json_page_names_every_field(tmp_path):
+    """docs/json.md names every field of a checked hand solve's document and of a plan's."""
+    text = (DOCS / "json.md").read_text()
+    sol = handpose.check(handpose.solve(handpose.Scene(object="box", hand="allegro_right", mu=0.5)))
+    doc = sol.to_dict()
+    fields = {
+        "": doc,
+        "object": doc["object"],
+        "object.hull": doc["object"]["hull"],
+        "contacts[]": doc["contacts"][0],
+        "posture": doc["posture"],
+        "forces[]": doc["forces"][0],
+        "hand": doc["hand"],
+        "hand.fingertips[]": doc["hand"]["fingertips"][0],
+        "check": doc["check"],
+        "check.cases[]": doc["check"]["cases"][0],
+    }
+    plan = handpose.plan(handpose.Scene(object="egg"), top=1, candidates=50, seed=0).to_dict()
+    fields |= {"plan": plan, "plan.settings": plan["settings"], "plan.stages": plan["stages"]}
+    fields["plan.grasps[]"] = plan["grasps"][0]
+    missing = [f"{where}.{key}" for where, part in fields.items() for key in part if not _named(text, key)]
+    assert not missing, f"docs/json.md does not name {missing}"
