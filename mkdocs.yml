@@ -7,6 +7,7 @@ exclude_docs: |
   hooks/
 hooks:
   - docs/hooks/modules.py
+  - docs/hooks/roles.py
 theme:
   name: material
   font: false            # no web fonts: the site reads offline

@@ -401,3 +401,13 @@ def test_json_page_names_every_field(tmp_path):
     fields["plan.grasps[]"] = plan["grasps"][0]
     missing = [f"{where}.{key}" for where, part in fields.items() for key in part if not _named(text, key)]
     assert not missing, f"docs/json.md does not name {missing}"
+
+
+def test_role_hook_shows_sphinx_roles_as_code():
+    """The site's docstring hook turns ``:func:`x``` (rendered ``:func:<code>x</code>``) into code."""
+    spec = importlib.util.spec_from_file_location("docs_hook_roles", DOCS / "hooks" / "roles.py")
+    assert spec is not None and spec.loader is not None
+    hook = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hook)
+    html = "see :func:<code>handpose.solve</code> and :class:<code>Plan</code>, not :note:"
+    assert hook.on_page_content(html) == "see <code>handpose.solve</code> and <code>Plan</code>, not :note:"

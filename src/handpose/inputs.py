@@ -34,13 +34,13 @@ DEFAULT_MU = 0.5
 # forces that hold pushes of 0.3 M g along the six world axes (the check's pushes) within
 # cones narrowed by a friction safety factor S, and no fixed squeeze. S is the smallest
 # value of the grid in bench/bench_least_force.py with which every shipped grasp and every
-# top-5 planned one held in all nine simulated cases (README "Margins").
+# top-5 planned one held in all nine simulated cases (docs/friction.md, "Margins").
 DEFAULT_MARGIN = 1.75
 DEFAULT_MIN_NORMAL_WEIGHTS = 0.0  # [Mg] per contact
 DEFAULT_PUSH = 0.3  # [Mg] pushes along the six world axes the forces must hold (the check's)
 RESPONSES = ("min_norm", "stiffness")  # how the contact forces answer a push
 # the response when none is given: the hand's own compliance where there is a hand (it
-# matched MuJoCo's pad forces better; README "Response models"), else the minimum-norm one
+# matched MuJoCo's pad forces better; docs/friction.md, "Response models"), else the minimum-norm one
 DEFAULT_RESPONSE_HAND = "stiffness"
 DEFAULT_RESPONSE_POINTS = "min_norm"
 DEFAULT_TOP = 5  # grasps a plan returns
@@ -49,7 +49,7 @@ HAND_CANDIDATES = 1000  # ... and with one (its IK decides what is kept: more ar
 DEFAULT_SEED = 0
 DEFAULT_TIMEOUT = 600.0  # [s] per object of a batch: generous (a plan takes seconds)
 
-# ---- accepted ranges, SI units (the README's "Accepted values" table) ----
+# ---- accepted ranges, SI units (docs/cli.md, "Accepted values") ----
 MASS = (1e-6, 1e6)  # [kg]: a milligram to a thousand tonnes
 DENSITY = (0.1, 1e5)  # [kg/m^3]: aerogel to heavier than osmium
 GRAVITY = (1e-3, 1e3)  # [m/s^2]

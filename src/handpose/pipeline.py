@@ -80,7 +80,7 @@ class Solution:
         return None
 
     def to_dict(self) -> dict[str, Any]:
-        """Return the result as the JSON document of schema 3 (see the README)."""
+        """Return the result as the JSON document of schema 3 (docs/json.md)."""
         from handpose.io.report import to_dict
 
         return to_dict(self)
