@@ -110,4 +110,3 @@ def test_wheel_carries_objects_and_robots(tmp_path):
     assert Path(first).is_relative_to(site)
     doc = json.loads(rest)
     assert Path(doc["object"]["source"]).is_relative_to(site)
-
