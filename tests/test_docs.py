@@ -411,3 +411,19 @@ def test_role_hook_shows_sphinx_roles_as_code():
     spec.loader.exec_module(hook)
     html = "see :func:<code>handpose.solve</code> and :class:<code>Plan</code>, not :note:"
     assert hook.on_page_content(html) == "see <code>handpose.solve</code> and <code>Plan</code>, not :note:"
+
+
+def test_list_items_after_nested_blocks_start_a_new_item():
+    """A list item after a nested (4-space) paragraph or block is preceded by a blank line.
+
+    Without it Python-Markdown (the site) reads the item as a continuation of the paragraph,
+    while GitHub starts a new item: the two renderings differ.
+    """
+    for page in PAGES:
+        previous, fence = "", False
+        for k, line in enumerate(page.read_text(encoding="utf-8").splitlines(), 1):
+            if FENCE.match(line) or (fence and line.strip().startswith("```")):
+                fence = not fence
+            elif not fence and re.match(r"^(- |\d+\. )", line):
+                assert not re.match(r"^ {4,}\S", previous), f"{page.relative_to(ROOT)}:{k}: add a blank line"
+            previous = line
