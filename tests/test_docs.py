@@ -414,7 +414,7 @@ def test_role_hook_shows_sphinx_roles_as_code():
 
 
 def test_list_items_after_nested_blocks_start_a_new_item():
-    """A list item after a nested (4-space) paragraph or block is preceded by a blank line.
+    """A list after a paragraph, or an item after a nested (4-space) block, follows a blank line.
 
     Without it Python-Markdown (the site) reads the item as a continuation of the paragraph,
     while GitHub starts a new item: the two renderings differ.
@@ -425,5 +425,7 @@ def test_list_items_after_nested_blocks_start_a_new_item():
             if FENCE.match(line) or (fence and line.strip().startswith("```")):
                 fence = not fence
             elif not fence and re.match(r"^(- |\d+\. )", line):
-                assert not re.match(r"^ {4,}\S", previous), f"{page.relative_to(ROOT)}:{k}: add a blank line"
+                where = f"{page.relative_to(ROOT)}:{k}: add a blank line before the item"
+                assert not re.match(r"^ {4,}\S", previous), where
+                assert not re.match(r"^[^\s\-|#<]", previous) or re.match(r"^\d+\. ", previous), where
             previous = line
