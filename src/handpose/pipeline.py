@@ -358,7 +358,7 @@ POINT_FINGER_RADIUS = 0.012  # [m] point fingers without a hand: the Allegro's t
 
 
 def simulation_input(sol: Solution) -> Any:
-    """The physics check's input (:class:`handpose.sim.check.SimGrasp`) for a solution.
+    """The physics check's input (:class:`handpose.sim.grasp.SimGrasp`) for a solution.
 
     The object is simulated as the surface its contacts were planned on: its convex hull,
     or, for a non-convex object on its real surface, the convex pieces of its decomposition
@@ -369,7 +369,7 @@ def simulation_input(sol: Solution) -> Any:
         InputError: the solution holds nothing to check (no feasible posture, or a hand
             that cannot hold it).
     """
-    from handpose.sim.check import SimGrasp, SimHand
+    from handpose.sim.grasp import SimGrasp, SimHand
 
     post, hand = sol.posture, sol.hand
     if not post.feasible or post.forces is None:

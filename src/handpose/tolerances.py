@@ -7,6 +7,7 @@ object's weight Mg. The few absolute ones say their unit.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -85,6 +86,19 @@ class Tolerances:
         plan_reach: [m] margin below ``ik_position`` that a planned grasp's fingertip errors
             keep (a solve accepts errors below ``ik_position``).
         plan_pad: [rad] margin inside the pad cone that a planned grasp's contacts keep.
+        sim_drift: [m] largest COM displacement from the start, at the end, of a simulated
+            case that holds (:mod:`handpose.sim.run`; the check's criteria are absolute).
+        sim_turn: [rad] largest rotation from the start, at the end, of a case that holds.
+        sim_creep: [m/s] largest COM displacement over the last creep window, per second.
+        sim_lost_force: [Mg] a pad pressing with less than this share of the weight after
+            the gravity ramp has lost its contact.
+        sim_fallen: [m] COM displacement at which a case stops as fallen (it has failed).
+        sim_unit_normal: largest | |n| - 1 | of a normal the check is given as a unit vector.
+        sim_settle: share of each criterion's limit (drift, turn, creep; the lost-contact
+            force, inverted) that a still case, its measured rates extrapolated to the end of
+            the run, may use for it to stop early as held.
+        sim_settle_torque: margin below the torque limit, as a share of it, that the largest
+            torque a still case asked for must keep for it to stop early as held.
     """
 
     contact_distance: float = 0.10
@@ -122,6 +136,15 @@ class Tolerances:
     plan_clearance: float = 0.01
     plan_reach: float = 5e-5
     plan_pad: float = 0.01
+    # sim/
+    sim_drift: float = 0.002
+    sim_turn: float = math.radians(2.0)
+    sim_creep: float = 0.0005
+    sim_lost_force: float = 0.01
+    sim_fallen: float = 0.02
+    sim_unit_normal: float = 1e-6
+    sim_settle: float = 0.5
+    sim_settle_torque: float = 0.05
 
 
 tol = Tolerances()

@@ -11,6 +11,7 @@ import numpy as np
 from handpose._util import mu_text
 from handpose.exceptions import NumericalError
 from handpose.io.types import PlanLike, SolutionLike
+from handpose.sim.results import CaseResult, CheckResult
 
 SCHEMA_VERSION = 3  # 3: friction grasps hold pushes (posture.push, response, push_capacity; worst_usage)
 UNITS = {"length": "m", "mass": "kg", "force": "N", "angle": "rad"}
@@ -107,7 +108,7 @@ def to_dict(sol: SolutionLike) -> dict[str, Any]:
         "posture": posture,
         "forces": forces,
         "hand": None if sol.hand is None else sol.hand.to_dict(),
-        "check": None if sol.check is None else sol.check.to_dict(),
+        "check": None if sol.check is None else check_dict(sol.check),
         "realized": sol.realized,
         "reason": sol.reason,
     }
@@ -327,7 +328,66 @@ def summary(sol: SolutionLike) -> str:
     if sol.hand is not None:
         lines.extend(sol.hand.summary_lines())
     if sol.check is not None:
-        lines.extend(sol.check.summary_lines())
+        lines.extend(check_summary_lines(sol.check))
     if not sol.realized:
         lines.append(f"NOT REALIZED: {sol.reason}")
     return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- physics check
+
+
+def _num(x: Any) -> float | None:
+    """A float for JSON, None for None, NaN or inf."""
+    if x is None or not math.isfinite(float(x)):
+        return None
+    return float(x)
+
+
+def _rows(a: Any) -> list[list[float | None]]:
+    return [[_num(x) for x in row] for row in np.asarray(a, dtype=float)]
+
+
+def case_dict(c: CaseResult) -> dict[str, Any]:
+    """One simulated case as JSON-able plain types (None for non-finite numbers; no trajectory)."""
+    return {
+        "name": c.name,
+        "held": bool(c.held),
+        "reasons": list(c.reasons),
+        "drift_mm": _num(c.drift_mm),
+        "drift_deg": _num(c.drift_deg),
+        "creep_mm_s": _num(c.creep_mm_s),
+        "max_torque_ratio": _num(c.max_torque_ratio),
+        "lost_contacts": [int(i) for i in c.lost_contacts],
+        "other_contacts": list(c.other_contacts),
+        "forces": _rows(c.forces),
+        "planned_forces": _rows(c.planned_forces),
+        "force_error": _num(c.force_error),
+        "min_normal_force": _num(c.min_normal_force),
+        "sim_time": _num(c.sim_time),
+        "warnings": list(c.warnings),
+    }
+
+
+def check_dict(result: CheckResult) -> dict[str, Any]:
+    """The JSON ``check``: a physics check as plain types (None for non-finite numbers)."""
+    return {
+        "engine": result.engine,
+        "version": result.version,
+        "ok": bool(result.ok),
+        "seconds": _num(result.seconds),
+        "build_seconds": _num(result.build_seconds),
+        "planned_torque_ratio": _num(result.planned_torque_ratio),
+        "torques": {k: _num(v) for k, v in result.torques.items()},
+        "cases": [case_dict(c) for c in result.cases],
+    }
+
+
+def check_summary_lines(result: CheckResult) -> list[str]:
+    """A physics check for people: the verdict, then one line per case."""
+    lines = [f"check     {result.engine} {result.version}: {'holds' if result.ok else 'FAILS'}"]
+    for c in result.cases:
+        torque = "" if c.max_torque_ratio is None else f", torque {c.max_torque_ratio:.2f} x limit"
+        head = "held" if c.held else "FAILED: " + "; ".join(c.reasons)
+        lines.append(f"  {c.name:<9} {c.drift_mm:7.3f} mm {c.drift_deg:6.2f} deg{torque}: {head}")
+    return lines
