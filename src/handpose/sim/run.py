@@ -78,6 +78,10 @@ class Steps:
         """Whether a load changes during this step (the steps are then taken one at a time)."""
         return step < self.ramp or self.push_from <= step < self.push_from + self.push_steps
 
+    def loading(self, step: int) -> bool:
+        """Whether the loads are set at this step: while ramping, and once when each ramp is done."""
+        return step <= self.ramp or self.push_from <= step <= self.push_from + self.push_steps
+
     def loaded(self, case: Case) -> int:
         """The first step at which every load of the case is on."""
         return self.push_from + self.push_steps if any(case.push) else self.ramp
@@ -93,11 +97,12 @@ class Loads:
         self.q_ik = sm.q_ik if sim.hand is not None else 0.0
 
     def apply(self, m: Any, d: Any, step: int) -> None:
-        """Set the loads of this step."""
+        """Set the loads of a step at which they are set (:meth:`Steps.loading`; else they stay)."""
         sm, st = self.sm, self.steps
-        s = _smooth(step / st.ramp)
-        m.body_gravcomp[sm.object_body] = 1.0 - s  # the object's weight ramps in
-        d.ctrl[:] = self.q_ik + s * sm.ctrl_ff
+        if step <= st.ramp:
+            s = _smooth(step / st.ramp)
+            m.body_gravcomp[sm.object_body] = 1.0 - s  # the object's weight ramps in
+            d.ctrl[:] = self.q_ik + s * sm.ctrl_ff
         d.xfrc_applied[sm.object_body, :3] = _smooth((step - st.push_from) / st.push_steps) * self.push
 
 
@@ -252,7 +257,8 @@ class CaseRun:
         settle = st.schedule.settle_window > 0
         while self.step < until and not self.fell:
             step = self.step
-            self.loads.apply(m, d, step)
+            if st.loading(step):
+                self.loads.apply(m, d, step)
             k = 1 if st.ramping(step) else min(st.every - step % st.every, until - step)
             mujoco.mj_step(m, d, k)
             self.step = step = step + k
