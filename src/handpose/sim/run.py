@@ -278,9 +278,8 @@ class CaseRun:
                             return
                         self.creep = None  # keep stepping, for the forks
         if self.result is None and (self.fell or self.step >= st.total):
-            r.sample(
-                m, d, self.step, after_ramp=True, loaded=False
-            )  # also when the object fell during the ramp
+            # a last reading, also when the object fell during the ramp
+            r.sample(m, d, self.step, after_ramp=True, loaded=False)
             self.result = verdict(self)
 
 
