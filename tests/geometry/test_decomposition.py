@@ -8,6 +8,7 @@ import trimesh
 
 pytest.importorskip("coacd")
 
+from handpose.exceptions import HandposeWarning  # noqa: E402
 from handpose.geometry import decomposition  # noqa: E402
 from handpose.geometry.decomposition import cache_dir, convex_piece, decompose  # noqa: E402
 
@@ -153,3 +154,32 @@ def test_a_hanging_decomposition_is_abandoned_at_its_timeout(monkeypatch):
     start = time.monotonic()
     assert decomposition._isolated(mesh.vertices, mesh.faces, decomposition.DEFAULT_SETTINGS, "off") is None
     assert time.monotonic() - start < 10.0
+
+
+def test_a_cache_that_cannot_be_written_is_a_warning(tmp_path, monkeypatch):
+    """A cache folder that cannot be made warns and still returns the pieces (no error)."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv(decomposition.CACHE_ENV, str(blocker))
+    mesh = ring(16)
+    with pytest.warns(HandposeWarning, match="could not cache the convex decomposition"):
+        result = decompose(mesh.vertices, mesh.faces)
+    assert len(result.pieces) >= 3 and not result.cached
+
+
+def test_stale_temporaries_are_swept_and_fresh_ones_kept(tmp_path, monkeypatch):
+    """A temporary left by a killed write is removed once old; one being written now is not."""
+    import os
+    import time
+
+    monkeypatch.setenv(decomposition.CACHE_ENV, str(tmp_path))
+    folder = tmp_path / "decompositions"
+    folder.mkdir()
+    stale, fresh = folder / ".old.npz.abc.tmp", folder / ".new.npz.def.tmp"
+    stale.write_bytes(b"x")
+    fresh.write_bytes(b"x")
+    past = time.time() - 2 * decomposition.STALE_AFTER
+    os.utime(stale, (past, past))
+    mesh = ring(16)
+    decompose(mesh.vertices, mesh.faces)
+    assert not stale.exists() and fresh.exists()

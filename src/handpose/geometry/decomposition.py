@@ -19,6 +19,7 @@ import hashlib
 import io
 import os
 import time
+import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from handpose.exceptions import InputError
+from handpose._io import write_atomic
+from handpose.exceptions import HandposeWarning, InputError, OutputError
 from handpose.tolerances import tol
 
 CACHE_ENV = "HANDPOSE_CACHE"
@@ -135,8 +137,6 @@ def decompose(
     """
     import trimesh
 
-    from handpose._io import write_atomic
-
     t0 = time.perf_counter()
     settings = DEFAULT_SETTINGS if settings is None else settings
     vertices = np.asarray(vertices, dtype=float)
@@ -165,10 +165,7 @@ def decompose(
         pieces = [p for p in (convex_piece(v) for v in parts) if p is not None]
         if not pieces:
             raise InputError("the convex decomposition of the mesh returned no piece")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        buffer = io.BytesIO()
-        np.savez(buffer, *[a for piece in pieces for a in piece])
-        write_atomic(path, buffer.getvalue())
+        _store(path, pieces)
     placed = tuple((readonly_copy(v * extent + centre), readonly_copy(f)) for v, f in pieces)
     return Decomposition(placed, time.perf_counter() - t0, cached, path)
 
@@ -265,6 +262,36 @@ def convex_piece(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     inward = np.einsum("ij,ij->i", normal, tri[:, 0] - vertices.mean(axis=0)) < 0
     faces[inward] = faces[inward][:, ::-1]
     return vertices, faces.astype(np.int64)
+
+
+STALE_AFTER = 3600.0  # [s] age after which a cache temporary is a leftover of a killed write
+
+
+def _store(path: Path, pieces: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    """Cache the pieces; a cache that cannot be written is a warning, never an error.
+
+    Temporaries older than ``STALE_AFTER`` (left by a process killed while writing) are
+    removed first, so the cache folder does not collect them.
+    """
+    buffer = io.BytesIO()
+    np.savez(buffer, *[a for piece in pieces for a in piece])
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        now = time.time()
+        for leftover in path.parent.glob(".*.tmp"):
+            try:
+                if now - leftover.stat().st_mtime > STALE_AFTER:
+                    leftover.unlink()
+            except OSError:  # another process removed or renamed it
+                pass
+        write_atomic(path, buffer.getvalue())
+    except (OSError, OutputError) as err:
+        warnings.warn(
+            f"could not cache the convex decomposition in '{path.parent}' ({err}); "
+            "it will be computed again next time (set HANDPOSE_CACHE to a writable folder)",
+            HandposeWarning,
+            stacklevel=3,
+        )
 
 
 def _read(path: Path) -> list[tuple[np.ndarray, np.ndarray]] | None:
