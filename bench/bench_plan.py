@@ -47,7 +47,9 @@ def realized_cost(obj, scene, positions):
 
 def best_of(obj, scene, sets, exhaustive):
     """The least realized cost over contact sets: all of them (exhaustive) or the screened best."""
-    from handpose.friction.model import FrictionModel, fibonacci_sphere, least_costs, optimize_posture
+    from handpose.friction.directions import fibonacci_sphere
+    from handpose.friction.model import FrictionModel
+    from handpose.friction.search import least_costs, optimize_posture
     from handpose.pipeline import planning_margins
     from handpose.planning.planner import COARSE_DIRECTIONS, EXACT_WITHIN, candidate_grasp
 

@@ -80,7 +80,7 @@ class Solution:
         return None
 
     def to_dict(self) -> dict[str, Any]:
-        """Return the result as the JSON document of schema 3 (see the README)."""
+        """Return the result as the JSON document of schema 3 (docs/json.md)."""
         from handpose.io.report import to_dict
 
         return to_dict(self)
@@ -238,7 +238,7 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
     depend on the posture: the wrist is free), and the hand is turned with the object to
     the new posture. When that search finds nothing, the first posture is kept and judged.
     """
-    from handpose.friction.model import friction_result
+    from handpose.friction.result import friction_result
     from handpose.hand.torques import torque_map
     from handpose.tolerances import tol
 
@@ -267,7 +267,7 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
                 tau = tm.torques(_array(posture.push_direction), g, _array(posture.forces))
     if posture.friction is not None and posture.feasible:
         posture = _with_hand_capacity(posture, tm, g)
-    hand = hand.with_torques(dict(zip(tm.joints, tau.tolist())), tol.cone_solve)
+    hand = hand.with_torques(dict(zip(tm.joints, tau.tolist())), tol.torque_slack)
     pushed = _pushed_torques(posture, tm, g)
     if hand.holds and pushed is not None:
         j, value, limit = pushed
@@ -301,7 +301,7 @@ def _pushed_torques(posture: PostureResult, tm: Any, g: float) -> tuple[str, flo
     tau = np.array([tm.torques(u, g, f) for f in states])
     ratio = np.abs(tau).max(axis=0) / tm.limits
     k = int(np.argmax(ratio))
-    if ratio[k] <= 1 + tol.cone_solve:
+    if ratio[k] <= 1 + tol.torque_slack:
         return None
     return tm.joints[k], float(np.abs(tau[:, k]).max()), float(tm.limits[k])
 
@@ -347,7 +347,7 @@ def _over_limits(posture: PostureResult, tm: Any, g: float) -> bool:
     states = [_array(posture.forces)]
     if posture.friction is not None and posture.friction.push > 0:
         states += list(_disturbed_model(posture, tm, g).disturbed_forces(u, states[0]))
-    return any(bool((np.abs(tm.torques(u, g, f)) > tm.limits * (1 + tol.cone_solve)).any()) for f in states)
+    return any(bool((np.abs(tm.torques(u, g, f)) > tm.limits * (1 + tol.torque_slack)).any()) for f in states)
 
 
 def _with_hand_capacity(posture: PostureResult, tm: Any, g: float) -> PostureResult:
@@ -363,7 +363,7 @@ def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
         None if scene.posture is None else (math.radians(scene.posture[0]), math.radians(scene.posture[1]))
     )
     if scene.mu is not None:
-        from handpose.friction.model import friction_result
+        from handpose.friction.result import friction_result
 
         margin, min_normal, push = planning_margins(scene, grasp.weight(g))
         return friction_result(grasp, scene.mu, g, given, margin=margin, min_normal=min_normal, push=push)
@@ -421,7 +421,7 @@ POINT_FINGER_RADIUS = 0.012  # [m] point fingers without a hand: the Allegro's t
 
 
 def simulation_input(sol: Solution) -> Any:
-    """The physics check's input (:class:`handpose.sim.check.SimGrasp`) for a solution.
+    """The physics check's input (:class:`handpose.sim.grasp.SimGrasp`) for a solution.
 
     The object is simulated as the surface its contacts were planned on: its convex hull,
     or, for a non-convex object on its real surface, the convex pieces of its decomposition
@@ -432,7 +432,7 @@ def simulation_input(sol: Solution) -> Any:
         InputError: the solution holds nothing to check (no feasible posture, or a hand
             that cannot hold it).
     """
-    from handpose.sim.check import SimGrasp, SimHand
+    from handpose.sim.grasp import SimGrasp, SimHand
 
     post, hand = sol.posture, sol.hand
     if not post.feasible or post.forces is None:

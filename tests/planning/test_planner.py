@@ -354,7 +354,7 @@ def test_the_too_large_reason_names_the_objects_width_in_its_scaled_size(tmp_pat
 
 def test_the_screen_runs_in_chunks_with_the_answer_of_one_batch(monkeypatch, box_plan):
     """Screened SCREEN_CHUNK candidates at a time (memory bounded by the chunk), the plan is unchanged."""
-    import handpose.friction.model as friction
+    import handpose.friction.search as friction
     import handpose.planning.planner as planner
     from handpose.io.report import plan_json
 
@@ -459,7 +459,7 @@ def test_the_candidate_table_orders_what_is_left_to_do():
 
 def test_the_screen_sees_each_candidate_once_and_refines_around_the_optimum(monkeypatch):
     """The first samples at 64 postures over the sphere; each refinement move once, at 16 around its seed."""
-    import handpose.friction.model as friction
+    import handpose.friction.search as friction
     from handpose.planning.planner import COARSE_DIRECTIONS, LOCAL_DIRECTIONS
 
     calls = []

@@ -17,7 +17,7 @@ runs the stages on one table of candidates (:class:`Candidates`):
 2. **Screen** every candidate at once: the contacts projected in one batched query
    (:meth:`handpose.geometry.surface.Surface.project`), then the least cost over a coarse
    set of postures, one batched cone program for all
-   (:func:`handpose.friction.model.least_costs`); candidates that hold at no coarse
+   (:func:`handpose.friction.search.least_costs`); candidates that hold at no coarse
    posture are dropped.
 3. **Exact** global posture optimization (the pipeline up to the posture,
    :func:`handpose.pipeline.solve_contacts`), best screened first, for the candidates
@@ -381,17 +381,18 @@ class Planner:
         At the postures U (None: ``COARSE_DIRECTIONS`` over the sphere). A chunk's grasps
         and models are dropped once its costs are known (memory is bounded by the chunk).
         """
-        import handpose.friction.model as friction_model
+        import handpose.friction.search as friction_search
+        from handpose.friction.directions import fibonacci_sphere
 
         if U is None:
-            U = friction_model.fibonacci_sphere(COARSE_DIRECTIONS)
+            U = fibonacci_sphere(COARSE_DIRECTIONS)
         first = len(self.table)
         for start in range(0, len(points), SCREEN_CHUNK):
             chunk = points[start : start + SCREEN_CHUNK]
             self.counts["sampled"] += len(chunk)
             kept, positions, models = self.models(chunk)
             if models:
-                costs, _ = friction_model.least_costs(models, U)
+                costs, _ = friction_search.least_costs(models, U)
                 self.table.extend(chunk[kept], positions, costs, round_)
         return range(first, len(self.table))
 
