@@ -4,6 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import re
+import select
+import subprocess
+import sys
+import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -384,3 +391,109 @@ def test_an_infeasible_optimum_has_null_angles(tmp_path):
     assert p["feasible"] is False and p["reason"]
     for key in ("gravity_direction", "phi", "theta", "rotation", "cost"):
         assert p[key] is None, key
+
+
+# ---- progress bars: on a terminal only ----
+
+STAGE_BAR = re.compile(r"(screen|exact|solve|hand|shape|check): +\d+%\|")
+
+
+def open_terminal() -> tuple[int, int]:
+    """A pseudo-terminal (master, slave) of 100 x 30 characters, as a real one has a size."""
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 30, 100, 0, 0))
+    return master, slave
+
+
+def run_on_terminal(*args: str, timeout: float = 240) -> tuple[int, str, str]:
+    """Run ``handpose`` with stderr on a pseudo-terminal; return (exit code, stdout, the terminal's text)."""
+    env = dict(os.environ)
+    env.pop("PYTHONWARNINGS", None)
+    script = Path(sys.executable).parent / "handpose"
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "handpose.cli"]
+    master, slave = open_terminal()
+    seen = bytearray()
+    try:
+        with tempfile.TemporaryFile() as out:
+            proc = subprocess.Popen(
+                [*command, *args], stdin=subprocess.DEVNULL, stdout=out, stderr=slave, env=env
+            )
+            os.close(slave)
+            slave = -1
+            deadline = time.monotonic() + timeout
+            while True:  # read until every writer has closed the terminal (EIO), or the deadline
+                if time.monotonic() > deadline:
+                    proc.kill()
+                    proc.wait()
+                    raise AssertionError(f"handpose {' '.join(args)} did not end in {timeout} s")
+                ready, _, _ = select.select([master], [], [], 1.0)
+                if not ready:
+                    continue
+                try:
+                    chunk = os.read(master, 1 << 16)
+                except OSError:  # EIO: the terminal has no writer left
+                    break
+                if not chunk:
+                    break
+                seen += chunk
+            code = proc.wait(timeout=60)
+            out.seek(0)
+            stdout = out.read().decode()
+    finally:
+        os.close(master)
+        if slave >= 0:
+            os.close(slave)
+    return code, stdout, seen.decode(errors="replace")
+
+
+def test_a_plan_shows_its_stages_on_a_terminal_only():
+    """Longer than a second: a tqdm bar named by the stage on a terminal; in a pipe nothing.
+
+    The bar is cleared at the end, and the summary on stdout is the same either way.
+    """
+    args = ("plan", "--object", "egg", "--top", "1")
+    code, stdout, terminal = run_on_terminal(*args)
+    assert code == 0 and "handpose plan - egg" in stdout, terminal
+    assert STAGE_BAR.search(terminal), terminal
+    assert "Traceback" not in terminal and "error" not in terminal, terminal
+    r = run_cli(*args)  # stderr captured through a pipe: not a terminal
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert r.stdout == stdout
+
+
+def test_the_progress_bar_is_for_terminals_and_waits_a_second(monkeypatch):
+    """progress_bar: None for a pipe or a closed stream; on a terminal nothing before its second."""
+    import io
+
+    from handpose import cli
+
+    assert cli.progress_bar(io.StringIO()) is None
+    master, slave = open_terminal()
+    with os.fdopen(slave, "w") as terminal:
+        bar = cli.progress_bar(terminal)
+        assert isinstance(bar, cli.ProgressBar)
+        bar("screen", 10, 400)  # within its first second: not drawn
+        assert bar.bar is None
+        bar.shown_at = 0.0  # as if a second had passed
+        bar("screen", 20, 400)
+        bar("exact", 3, 50)
+        bar("done", 1, 1)
+        assert bar.bar is None
+        closed = os.fdopen(os.dup(terminal.fileno()), "w")
+        closed.close()
+        assert cli.progress_bar(closed) is None
+    text = b""
+    while select.select([master], [], [], 0.2)[0]:
+        try:
+            text += os.read(master, 1 << 16)
+        except OSError:
+            break
+    os.close(master)
+    decoded = text.decode(errors="replace")
+    assert "screen:" in decoded and "20/400" in decoded and "exact:" in decoded and "3/50" in decoded, decoded
+    assert "10/400" not in decoded

@@ -17,6 +17,7 @@ from typing import Any, NoReturn
 
 EXIT_OK, EXIT_INPUT, EXIT_UNREALIZED = 0, 2, 3
 PLOT_FORMATS = (".png", ".pdf", ".svg")
+PROGRESS_AFTER = 1.0  # [s] a plan that ends sooner shows no progress bar
 
 # options whose values may start with '-' (negative coordinates)
 _SIGNED_VALUE_OPTIONS = ("--contacts", "--posture", "--mu")
@@ -416,15 +417,19 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     _check_outputs(args)
     if args.check:
         _require_sim()
-    progress = _progress_bar() if sys.stderr.isatty() and not args.quiet else None
-    result = plan(
-        _scene_from_args(args),
-        top=args.top,  # None: the plan's defaults (inputs.py), as the Python API
-        candidates=args.candidates,
-        seed=args.seed,
-        check=args.check,
-        progress=progress,
-    )
+    progress = None if args.quiet else progress_bar(unit="")
+    try:
+        result = plan(
+            _scene_from_args(args),
+            top=args.top,  # None: the plan's defaults (inputs.py), as the Python API
+            candidates=args.candidates,
+            seed=args.seed,
+            check=args.check,
+            progress=progress,
+        )
+    finally:  # an error or Ctrl-C: its message is not written after a half-drawn bar
+        if progress is not None:
+            progress.close()
     extra = []
     if args.json and args.json != "-":
         write_atomic(args.json, plan_json(result))
@@ -446,28 +451,99 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return _finish(args, lambda: plan_json(result), lambda: plan_summary(result), extra, result)
 
 
-def _progress_bar() -> Any:
-    """A one-line progress bar on stderr (a terminal), shown once a run takes over a second."""
-    import time
+class ProgressBar:
+    """The progress bar of ``plan`` and ``batch``: a tqdm bar on a terminal's stderr.
 
-    start = time.perf_counter()
-    shown = []
+    Use :func:`progress_bar`, which gives one only when the stream is a terminal (never in a
+    pipe, a file, CI's log or a test's captured output). The plan's stages name the bar
+    (``screen``, ``exact``, ``hand``, ...); a batch's bar counts objects. Nothing is shown
+    before ``after`` seconds, so a short run prints nothing.
 
-    def report(stage: str, done: int, total: int) -> None:
+    Args:
+        stream: the terminal to draw on.
+        unit: what is counted, for the rate.
+        after: [s] from the bar's creation before it is first drawn.
+        leave: keep the finished bar on the screen (a batch) or clear it (a plan).
+        rate: show the rate and the time left (a batch's objects; a plan's stages alternate,
+            so it shows the time so far only).
+    """
+
+    def __init__(
+        self,
+        stream: Any,
+        unit: str = "it",
+        after: float = PROGRESS_AFTER,
+        leave: bool = False,
+        rate: bool = False,
+    ):
+        import time
+
+        self.stream, self.unit, self.leave = stream, unit, leave
+        self.format = None if rate else "{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}]"
+        self.shown_at = time.perf_counter() + after
+        self.bar: Any = None
+        self.stage = ""
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        """The plan's callback: ``stage`` ``done`` of ``total``; stage ``"done"`` ends the bar."""
+        import time
+
         if stage == "done":
-            if shown:
-                sys.stderr.write("\r" + " " * 72 + "\r")
-                sys.stderr.flush()
+            self.close()
             return
-        if time.perf_counter() - start < 1.0:
-            return
-        width = 30
-        filled = int(width * done / max(total, 1))
-        sys.stderr.write(f"\r{stage:<7} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}   ")
-        sys.stderr.flush()
-        shown.append(True)
+        if self.bar is None:
+            if time.perf_counter() < self.shown_at:
+                return
+            from tqdm import tqdm
 
-    return report
+            self.bar = tqdm(
+                total=total,
+                initial=done,
+                desc=stage,
+                bar_format=self.format,
+                file=self.stream,
+                unit=self.unit,
+                leave=self.leave,
+                dynamic_ncols=True,
+                mininterval=0.1,
+            )
+            self.stage = stage
+        elif stage != self.stage or total != self.bar.total:  # a new stage, counted from its own total
+            self.bar.set_description_str(stage, refresh=False)
+            self.bar.total, self.bar.n, self.stage = total, done, stage
+            self.bar.refresh()
+        else:
+            self.bar.update(done - self.bar.n)
+
+    def objects(self, done: int, total: int, seconds: float) -> None:
+        """The batch's callback: ``done`` of ``total`` objects after ``seconds``."""
+        self("objects", done, total)
+        if done >= total:
+            self.close()
+
+    def write(self, text: str) -> None:
+        """A line of text above the bar."""
+        if self.bar is None:
+            self.stream.write(text + "\n")
+            self.stream.flush()
+        else:
+            self.bar.write(text, file=self.stream)
+
+    def close(self) -> None:
+        """End the bar (cleared from the screen unless ``leave``)."""
+        bar, self.bar = self.bar, None
+        if bar is not None:
+            bar.close()
+
+
+def progress_bar(stream: Any = None, **options: Any) -> ProgressBar | None:
+    """A :class:`ProgressBar` on ``stream`` (default stderr) when it is a terminal, else None."""
+    stream = sys.stderr if stream is None else stream
+    try:
+        terminal = stream.isatty()
+    except (AttributeError, ValueError):  # no isatty, or a closed stream
+        terminal = False
+    return ProgressBar(stream, **options) if terminal else None
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
@@ -477,7 +553,6 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         DEFAULT_TIMEOUT,
         Settings,
         check_out,
-        progress_bar,
         read_input,
         run_batch,
     )
@@ -505,21 +580,28 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     jobs = read_input(args.input, scale=args.scale, mass=args.mass, density=args.density)
     check_out(args.out, jobs, args.input)
     show = not args.quiet
+    bar = progress_bar(unit="object", after=0.0, leave=True, rate=True) if show else None
 
     def announce(link: str) -> None:
-        if show:
+        if bar is not None:
+            bar.write(f"dask dashboard: {link}")
+        elif show:
             sys.stderr.write(f"dask dashboard: {link}\n")
 
-    summary = run_batch(
-        jobs,
-        settings,
-        args.out,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        force=args.force,
-        progress=progress_bar() if show else None,
-        announce=announce,
-    )
+    try:
+        summary = run_batch(
+            jobs,
+            settings,
+            args.out,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            force=args.force,
+            progress=None if bar is None else bar.objects,
+            announce=announce,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
     if show:
         sys.stdout.write(summary.text() + f"\ntable     {args.out}\n")
     return EXIT_OK

@@ -281,6 +281,20 @@ def test_ctrl_c_stops_a_two_worker_batch_at_once(tmp_path):
     assert not _alive(below)
 
 
+def test_the_progress_bar_is_on_a_terminal_only(tmp_path):
+    """On a terminal a tqdm bar counts the objects (the plan's bar, the same class); in a pipe nothing."""
+    from tests.test_cli import run_on_terminal
+
+    folder = _objects(tmp_path / "in", 2)
+    common = ["batch", str(folder), "--candidates", "40", "--top", "1", "--workers", "0"]
+    code, stdout, terminal = run_on_terminal(*common, "--out", str(tmp_path / "t.parquet"))
+    assert code == 0 and "2 planned now" in stdout, terminal
+    assert "objects:   0%|" in terminal and "objects: 100%|" in terminal and "2/2" in terminal, terminal
+    assert "Traceback" not in terminal and "warning" not in terminal, terminal
+    r = run_cli(*common, "--out", str(tmp_path / "p.parquet"))
+    assert r.returncode == 0 and "2 planned now" in r.stdout and r.stderr == "", r.stderr
+
+
 def test_a_csv_list_with_scales_and_masses(tmp_path):
     """A CSV: paths relative to it, per-object scale and mass; the same mesh at two scales is two objects."""
     shutil_box = tmp_path / "meshes"

@@ -38,7 +38,6 @@ import hashlib
 import json
 import math
 import os
-import sys
 import threading
 import time
 import warnings
@@ -868,7 +867,8 @@ def run_batch(
         scheduler: address of an existing Dask scheduler (``tcp://host:8786``) instead of a
             local cluster.
         force: replan every object; the parts folder's earlier parts are removed first.
-        progress: called as ``progress(done, total, seconds)`` as objects finish.
+        progress: called as ``progress(done, total, seconds)`` once before the first object
+            (``done`` 0) and as objects finish (``handpose.cli.progress_bar`` draws it).
         announce: called with the local cluster's dashboard address.
 
     Returns:
@@ -922,6 +922,8 @@ def run_batch(
         else:
             summary.skipped += 1
     total = len(todo)
+    if progress is not None:
+        progress(0, total, 0.0)
 
     def finished(task: Task, rows: list[dict[str, Any]]) -> None:
         _write_part(folder, task, settings, rows)
@@ -1046,23 +1048,3 @@ def _assemble(tasks: list[Task], folder: Path, out: Path, settings: Settings) ->
     pq.write_table(table, sink)
     write_atomic(out, sink.getvalue().to_pybytes())
     return table.num_rows, failed
-
-
-def progress_bar(stream: Any = sys.stderr) -> Callable[[int, int, float], None]:
-    """A one-line progress bar: objects done / total, rate, ETA."""
-
-    def report(done: int, total: int, seconds: float) -> None:
-        rate = done / seconds if seconds > 0 else 0.0
-        eta = (total - done) / rate if rate > 0 else math.inf
-        width = 30
-        filled = int(width * done / max(total, 1))
-        eta_text = f"{eta:.0f} s" if math.isfinite(eta) else "?"
-        stream.write(
-            f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} objects, "
-            f"{rate:.2f}/s, ETA {eta_text}   "
-        )
-        if done == total:
-            stream.write("\n")
-        stream.flush()
-
-    return report
