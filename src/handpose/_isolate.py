@@ -84,22 +84,39 @@ class Child:
     Args:
         prepare: an optional ``(function, args)`` the child runs once after starting, before
             it counts as ready (warm caches: a hand's reach, MuJoCo's import).
+        env: environment variables to set in the child (a value of None removes one) on top
+            of this process's environment (e.g. one thread per numeric library).
     """
 
-    def __init__(self, prepare: tuple[Any, tuple[Any, ...]] | None = None):
+    def __init__(
+        self,
+        prepare: tuple[Any, tuple[Any, ...]] | None = None,
+        env: dict[str, str | None] | None = None,
+    ):
         self.prepare = prepare
+        self.env = dict(env or {})
         self.proc: subprocess.Popen[bytes] | None = None
+        self._starting = False  # launched, its readiness not yet received
 
     @property
     def alive(self) -> bool:
         """Whether the child process is running."""
         return self.proc is not None and self.proc.poll() is None
 
-    def start(self) -> None:
-        """Start the child (if it is not running) and wait until it is ready."""
+    def launch(self) -> None:
+        """Start the child process (if it is not running) without waiting for it to be ready.
+
+        Its imports and ``prepare`` then run while this process goes on; :meth:`start` (or the
+        first :meth:`call`) waits for them.
+        """
         if self.alive:
             return
         env = dict(os.environ)
+        for name, value in self.env.items():
+            if value is None:
+                env.pop(name, None)
+            else:
+                env[name] = value
         # the child imports this very handpose, whatever sys.path made it importable here
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
@@ -109,7 +126,16 @@ class Child:
             stdout=subprocess.PIPE,
             env=env,
         )
-        self._exchange(("prepare", self.prepare), START_TIMEOUT)
+        self._starting = True
+        self._post(("prepare", self.prepare))
+
+    def start(self) -> None:
+        """Start the child (if it is not running) and wait until it is ready."""
+        if self.alive and not self._starting:
+            return
+        self.launch()
+        self._starting = False
+        self._receive(time.monotonic(), START_TIMEOUT)
 
     def call(self, fn: Any, *args: Any, timeout: float | None = None) -> Any:
         """Return ``fn(*args)`` computed in the child.
@@ -128,15 +154,24 @@ class Child:
         return self._exchange(("call", (fn, args)), timeout)
 
     def _exchange(self, message: Any, timeout: float | None) -> Any:
-        proc = self.proc
-        if proc is None or proc.stdin is None or proc.stdout is None:
-            raise Died(None)
         start = time.monotonic()
+        self._post(message)
+        return self._receive(start, timeout)
+
+    def _post(self, message: Any) -> None:
+        proc = self.proc
+        if proc is None or proc.stdin is None:
+            raise Died(None)
         try:
             _send(proc.stdin, message)
         except (BrokenPipeError, OSError):
             self.kill()
             raise Died(proc.returncode) from None
+
+    def _receive(self, start: float, timeout: float | None) -> Any:
+        proc = self.proc
+        if proc is None or proc.stdout is None:
+            raise Died(None)
         fd = proc.stdout.fileno()
         while True:
             left = None if timeout is None else timeout - (time.monotonic() - start)
@@ -158,7 +193,7 @@ class Child:
 
     def kill(self) -> None:
         """Kill the child at once (SIGKILL) and reap it."""
-        proc, self.proc = self.proc, None
+        proc, self.proc, self._starting = self.proc, None, False
         if proc is None:
             return
         if proc.poll() is None:

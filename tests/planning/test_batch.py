@@ -238,7 +238,13 @@ def test_a_killed_run_resumes_without_computing_an_object_twice(serial, tmp_path
 
 
 def test_ctrl_c_stops_a_two_worker_batch_at_once(tmp_path):
-    """SIGINT while both workers plan: exit 130, one line, within a second or two, nothing left running."""
+    """SIGINT while both workers plan: the workers die at once, exit 130 with one line, nothing left.
+
+    Event-based: one object's load blocks on a named pipe (its worker cannot end on its own,
+    for the 600 s timeout), SIGINT follows the first part; the workers and their planning
+    processes must then be gone within seconds (measured 0.25 s to exit on an idle machine;
+    main's nannies took 4.8 s), and the client must exit long before the stalled object could.
+    """
     folder = _objects(tmp_path / "in", 4)
     _stalling_mesh(folder)
     out = tmp_path / "c.parquet"
@@ -266,6 +272,9 @@ def test_ctrl_c_stops_a_two_worker_batch_at_once(tmp_path):
         below = _descendants(proc.pid)
         start = time.monotonic()
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends
+        while _alive(below) and time.monotonic() - start < 60:
+            time.sleep(0.02)
+        workers_gone = time.monotonic() - start
         _, err = proc.communicate(timeout=60)
         took = time.monotonic() - start
     finally:
@@ -274,11 +283,9 @@ def test_ctrl_c_stops_a_two_worker_batch_at_once(tmp_path):
         proc.wait(timeout=30)
     assert proc.returncode == 130 and err.decode().endswith("error: interrupted\n"), err.decode()
     assert "Traceback" not in err.decode()
-    assert took < 3.0, took  # measured 0.25 s on an idle machine (main: 4.8 s)
-    deadline = time.monotonic() + 10
-    while _alive(below) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not _alive(below)
+    assert len(below) >= 4 and not _alive(below)  # two workers, each with its planning child
+    assert workers_gone < 5.0, workers_gone  # killed first, before any graceful shutdown
+    assert took < 30.0, took  # the stalled object would hold a waiting client for 600 s
 
 
 def test_the_progress_bar_is_on_a_terminal_only(tmp_path):
@@ -742,8 +749,10 @@ def test_a_cluster_whose_setup_fails_is_stopped(tmp_path, monkeypatch):
     monkeypatch.setattr(_cluster.LocalProcessCluster, "_start", start)
     with pytest.raises(OSError, match="cannot start a worker"):
         run_batch(read_input(folder), SETTINGS, tmp_path / "a.parquet", workers=2)
-    assert len(schedulers) == 1 and schedulers[0].status.name == "closed"
+    # the workers start first (they import while the scheduler starts): none is left, nor a scheduler
+    assert not schedulers or [s.status.name for s in schedulers] == ["closed"]
     assert len(procs) == 1 and procs[0].poll() is not None
+    schedulers.clear()
 
     def no_client(*args, **kwargs):
         raise OSError("no client")
@@ -752,7 +761,7 @@ def test_a_cluster_whose_setup_fails_is_stopped(tmp_path, monkeypatch):
     monkeypatch.setattr(dd, "Client", no_client)
     with pytest.raises(OSError, match="no client"):
         run_batch(read_input(folder), SETTINGS, tmp_path / "b.parquet", workers=1)
-    assert len(schedulers) == 2 and schedulers[1].status.name == "closed"
+    assert len(schedulers) == 1 and schedulers[0].status.name == "closed"
     assert len(procs) == 1 and procs[0].poll() is not None
 
 

@@ -38,6 +38,7 @@ import hashlib
 import json
 import math
 import os
+import sys
 import threading
 import time
 import warnings
@@ -462,8 +463,41 @@ _IDLE: dict[Any, list[Any]] = {}  # warm children by what they were prepared for
 _IDLE_LOCK = threading.Lock()
 
 
-def _warm(hand: str, check: bool) -> None:
-    """Run once in a new child: imports and the hand's reach, before any deadline counts."""
+# What a Dask worker's planning child runs with: one thread per numeric library (a worker is
+# one plan on one core: N workers on N cores must not start N x N threads), and glibc's default
+# trimming (a nanny sets MALLOC_TRIM_THRESHOLD_=65536 for its worker, which returns memory to
+# the system so often that a plan is 15-30 % slower, with 4 x the system time).
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+DASK_ONLY_VARIABLES = ("MALLOC_TRIM_THRESHOLD_",)
+PRESTART_ENV = "HANDPOSE_PRESTART"  # a worker of cluster.py: start a child warmed for [hand, check]
+
+
+def worker_env(threads: int) -> dict[str, str | None]:
+    """The environment of a worker's planning process: ``threads`` per library, no Dask trimming."""
+    env: dict[str, str | None] = dict.fromkeys(THREAD_VARIABLES, str(threads))
+    env.update(dict.fromkeys(DASK_ONLY_VARIABLES))
+    return env
+
+
+def _in_dask_worker() -> bool:
+    """Whether this process is a Dask worker (its plans then take one thread each)."""
+    if "distributed" not in sys.modules:
+        return False
+    from distributed import get_worker
+
+    try:
+        get_worker()
+    except ValueError:
+        return False
+    return True
+
+
+def _warm(hand: str, check: bool, threads: int | None = None) -> None:
+    """Run once in a new child: imports and the hand's reach, before any deadline counts.
+
+    With ``threads``, the numeric libraries loaded by then are held to that many threads
+    (threadpoolctl; the environment of :func:`worker_env` holds those loaded later).
+    """
     from handpose.planning import planner  # noqa: F401
 
     if hand != "none":
@@ -472,12 +506,26 @@ def _warm(hand: str, check: bool) -> None:
         from handpose.sim.check import _mujoco
 
         _mujoco()
+    if threads is not None:
+        try:
+            from threadpoolctl import threadpool_limits
+        except ImportError:  # the environment variables still hold OpenMP and BLAS
+            return
+        threadpool_limits(threads)
+
+
+def _tag(settings: Settings, threads: int | None) -> tuple[str, bool, int | None]:
+    return (settings.hand, settings.check, threads)
+
+
+def _new_child(tag: tuple[str, bool, int | None]) -> Any:
+    from handpose._isolate import Child
+
+    return Child(prepare=(_warm, tag), env=None if tag[2] is None else worker_env(tag[2]))
 
 
 def _borrow(settings: Settings) -> Any:
-    from handpose._isolate import Child
-
-    tag = (settings.hand, settings.check)
+    tag = _tag(settings, 1 if _in_dask_worker() else None)
     with _IDLE_LOCK:
         for other in [t for t in _IDLE if t != tag]:  # a new run: the old run's children go
             for child in _IDLE.pop(other):
@@ -487,12 +535,29 @@ def _borrow(settings: Settings) -> Any:
             child = idle.pop()
             if child.alive:
                 return child
-    return Child(prepare=(_warm, tag))
+    return _new_child(tag)
 
 
 def _give_back(child: Any, settings: Settings) -> None:
     with _IDLE_LOCK:
-        _IDLE.setdefault((settings.hand, settings.check), []).append(child)
+        _IDLE.setdefault(_tag(settings, 1 if _in_dask_worker() else None), []).append(child)
+
+
+def prestart() -> None:
+    """In a new worker of :mod:`handpose.planning.cluster`: launch its planning child at once.
+
+    The child imports and warms (``PRESTART_ENV``: ``[hand, check]``) while the worker
+    imports Dask and connects, instead of after its first task arrives.
+    """
+    text = os.environ.pop(PRESTART_ENV, None)
+    if not text:
+        return
+    hand, check = json.loads(text)
+    tag = (str(hand), bool(check), 1)
+    child = _new_child(tag)
+    child.launch()
+    with _IDLE_LOCK:
+        _IDLE.setdefault(tag, []).append(child)
 
 
 def close_idle() -> None:
@@ -961,8 +1026,6 @@ def _run_dask(
     announce: Callable[[str], None] | None,
     summary: Summary,
 ) -> None:
-    from dask.distributed import Client, wait
-
     cluster: Any = None
     client: Any = None
     try:
@@ -970,18 +1033,25 @@ def _run_dask(
             n = workers or os.cpu_count() or 1
             from handpose.planning.cluster import LocalProcessCluster
 
-            cluster = LocalProcessCluster(n)
+            # first: its workers start (and warm their planning children) while Dask imports here
+            cluster = LocalProcessCluster(n, warm=(settings.hand, settings.check))
             summary.dashboard = cluster.dashboard
             if announce is not None:
                 announce(cluster.dashboard)
+            from dask.distributed import Client
+
             client = Client(cluster.address)
         else:
+            from dask.distributed import Client
+
             try:
                 client = Client(scheduler, timeout=30)
             except OSError as err:
                 raise InputError(f"cannot reach the Dask scheduler at '{scheduler}': {err}") from err
         n_workers = len(client.scheduler_info().get("workers", {})) if cluster is None else cluster.n
         limit = IN_FLIGHT_PER_WORKER * max(1, n_workers or workers or 1)
+        from dask.distributed import wait
+
         queue = iter(todo)
         pending: dict[Any, Task] = {}
 

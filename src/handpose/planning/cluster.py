@@ -5,10 +5,16 @@ SIGKILL of the client, the resource tracker reports their semaphores as leaked (
 is killed too, leaves them in /dev/shm), and on Ctrl-C the nannies take seconds to stop
 their workers, printing tracebacks. Here the scheduler runs in this process and each worker
 is a plain ``dask worker --no-nanny`` subprocess in its own session.
+
+Start-up overlaps: the workers are launched first and import Dask while the scheduler
+starts (they read its address from their stdin), and each launches its planning child at
+once (:func:`handpose.planning.batch.prestart`), so its imports and the hand's reach are
+paid before the first object arrives rather than after.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -16,11 +22,15 @@ from pathlib import Path
 from typing import Any
 
 MAX_RESTARTS = 10  # worker restarts in one run before it gives up
+WORKER_SATURATION = 1.0  # tasks the scheduler sends a worker per thread: none waits behind another
 
-# a Dask worker without a nanny that the kernel kills when this process ends
+# a Dask worker without a nanny that the kernel kills when this process ends; it warms its
+# planning child, imports Dask, then reads the scheduler's address from stdin
 _WORKER = (
     "import sys; from handpose._isolate import die_with_parent; die_with_parent(); "
-    "from distributed.cli.dask_worker import main; sys.argv[0] = 'dask worker'; main()"
+    "from handpose.planning.batch import prestart; prestart(); "
+    "from distributed.cli.dask_worker import main; sys.argv[0] = 'dask worker'; "
+    "sys.argv.insert(1, sys.stdin.readline().strip()); sys.stdin.close(); main()"
 )
 
 
@@ -29,41 +39,75 @@ class LocalProcessCluster:
 
     The workers are in their own session (Ctrl-C reaches only this process, which kills
     them at once), die with this process (Linux), and are restarted by :meth:`revive` when
-    one dies (Dask reruns its task elsewhere).
+    one dies (Dask reruns its task elsewhere). Each worker and its planning child hold every
+    numeric library to one thread (:func:`handpose.planning.batch.worker_env`).
+
+    Args:
+        n: worker processes.
+        warm: ``(hand, check)`` the workers' planning children are warmed for.
     """
 
-    def __init__(self, n: int):
-        import logging
-
-        from dask.distributed import LocalCluster
-
+    def __init__(self, n: int, warm: tuple[str, bool] = ("none", False)):
         self.n = n
-        self.scheduler = LocalCluster(
-            n_workers=0,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-            silence_logs=logging.ERROR,
-        )
-        self.address = self.scheduler.scheduler_address
-        self.dashboard = self.scheduler.dashboard_link
+        self.warm = warm
+        self.address: str | None = None
         self.procs: list[Any] = []
         self.restarts = 0
+        self.scheduler: Any = None
         try:
             for _ in range(n):
                 self.procs.append(self._start())
-        except BaseException:  # a worker that cannot start: nothing is left running
+            self.scheduler = self._start_scheduler()
+            self.address = self.scheduler.scheduler_address
+            for proc in self.procs:
+                self._tell(proc)
+        except BaseException:  # a worker or the scheduler that cannot start: nothing is left running
             self.kill_workers()
             self.close()
             raise
+        self.dashboard = self.scheduler.dashboard_link
+
+    def _start_scheduler(self) -> Any:
+        import logging
+
+        import dask
+        from dask.distributed import LocalCluster
+
+        with dask.config.set({"distributed.scheduler.worker-saturation": WORKER_SATURATION}):
+            return LocalCluster(
+                n_workers=0,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address="127.0.0.1:0",
+                silence_logs=logging.ERROR,
+            )
 
     def _start(self) -> Any:
+        from handpose.planning.batch import PRESTART_ENV, worker_env
+
         env = dict(os.environ, DASK_LOGGING__DISTRIBUTED="error")
+        for name, value in worker_env(1).items():
+            if value is None:
+                env.pop(name, None)
+            else:
+                env[name] = value
+        env[PRESTART_ENV] = json.dumps(list(self.warm))
         root = str(Path(__file__).resolve().parent.parent)
         env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [os.environ.get("PYTHONPATH")])])
-        command = [sys.executable, "-c", _WORKER, self.address, "--no-nanny", "--nthreads", "1"]
+        command = [sys.executable, "-c", _WORKER, "--no-nanny", "--nthreads", "1"]
         command += ["--no-dashboard", "--death-timeout", "60"]
-        return subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL, start_new_session=True)
+        proc = subprocess.Popen(command, env=env, stdin=subprocess.PIPE, start_new_session=True)
+        if self.address is not None:  # a restart: the scheduler is up
+            self._tell(proc)
+        return proc
+
+    def _tell(self, proc: Any) -> None:
+        """Give a worker the scheduler's address (it waits for it on its stdin)."""
+        try:
+            proc.stdin.write(f"{self.address}\n".encode())
+            proc.stdin.close()
+        except OSError:  # it died already: revive() restarts it
+            pass
 
     def revive(self) -> None:
         """Restart the workers that died.
@@ -90,7 +134,10 @@ class LocalProcessCluster:
                 proc.kill()
         for proc in self.procs:
             proc.wait()
+            if proc.stdin is not None and not proc.stdin.closed:
+                proc.stdin.close()
 
     def close(self) -> None:
         """Stop the scheduler."""
-        self.scheduler.close(timeout=5)
+        if self.scheduler is not None:
+            self.scheduler.close(timeout=5)
