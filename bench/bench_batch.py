@@ -111,9 +111,13 @@ def overheads(rows: list[dict], rounds: int = 100) -> dict:
     finally:
         cluster.kill_workers()
         cluster.close()
-    child = Child()
+    from handpose.planning.batch import _warm
+
+    t = time.perf_counter()
+    child = Child(prepare=(_warm, ("none", False, 1)))
     try:
         child.start()
+        out["child_start"] = time.perf_counter() - t
         t = time.perf_counter()
         for _ in range(rounds):
             child.call(copy.copy, rows)
@@ -181,6 +185,10 @@ def main() -> None:
         f"  per-object overhead: Dask round trip {over['dask'] * 1e3:.1f} ms, planning child's call "
         f"{over['child'] * 1e3:.1f} ms, part write {over['write'] * 1e3:.1f} ms: "
         f"{per_object * 1e3:.1f} ms = {100 * per_object / plan_s:.2f} % of a plan (target < 5 %)"
+    )
+    print(
+        f"  a planning child's start (imports, once per worker and after each timeout): "
+        f"{over['child_start']:.2f} s"
     )
     paper(plan_s, over)
     print(f"uptime load at the end: {load():.2f}")

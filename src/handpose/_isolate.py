@@ -211,6 +211,9 @@ class Child:
         proc = self.proc
         if proc is None:
             return
+        if self._starting:  # still importing: nothing of it to keep
+            self.kill()
+            return
         try:
             if proc.stdin is not None:
                 proc.stdin.close()

@@ -415,6 +415,13 @@ def test_an_existing_scheduler_is_used(serial, tmp_path):
         out = tmp_path / "remote.parquet"
         summary = run_batch(read_input(folder, mass=0.2), SETTINGS, out, scheduler=cluster.scheduler_address)
         assert summary.dashboard is None and summary.computed == 7
+        from dask.distributed import Client
+
+        from handpose.planning import batch
+
+        with Client(cluster.scheduler_address) as client:  # its tasks know they run in a worker
+            assert client.submit(batch._in_dask_worker, pure=False).result() is True
+        assert batch._in_dask_worker() is False
     assert _table(out) == _table(reference)
 
 
@@ -720,6 +727,44 @@ def test_an_interrupted_object_leaves_no_child(tmp_path, monkeypatch):
     finally:
         for c in used:
             c.kill()
+        batch.close_idle()
+
+
+def test_a_workers_planning_child_takes_one_thread_and_no_dask_trimming(monkeypatch):
+    """In a Dask worker: the child's numeric libraries hold one thread, without Dask's malloc trimming.
+
+    A nanny sets MALLOC_TRIM_THRESHOLD_=65536 for its worker (a plan 15-30 % slower, 4 x the
+    system time); outside a worker the child keeps this process's environment and threads.
+    """
+    import threadpoolctl
+
+    from handpose.planning import batch
+
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")
+    settings = Settings(candidates=10, top=1).checked()
+    children = []
+    try:
+        for in_worker in (True, False):
+            monkeypatch.setattr(batch, "_in_dask_worker", lambda in_worker=in_worker: in_worker)
+            child = batch._borrow(settings)
+            children.append(child)
+            child.start()
+            trim, omp = (
+                child.call(os.getenv, "MALLOC_TRIM_THRESHOLD_"),
+                child.call(os.getenv, "OMP_NUM_THREADS"),
+            )
+            threads = {p["internal_api"]: p["num_threads"] for p in child.call(threadpoolctl.threadpool_info)}
+            assert threads, "no numeric library found"
+            if in_worker:
+                assert trim is None and omp == "1" and set(threads.values()) == {1}, (trim, omp, threads)
+            else:
+                assert trim == "65536" and omp == os.environ.get("OMP_NUM_THREADS"), (trim, omp)
+                assert max(threads.values()) == max(
+                    p["num_threads"] for p in threadpoolctl.threadpool_info()
+                ), threads
+    finally:
+        for child in children:
+            child.kill()
         batch.close_idle()
 
 

@@ -596,8 +596,10 @@ def run_job(job: Job, settings: Settings, task: Task | None = None) -> list[dict
     start = time.perf_counter()
     try:
         rows = child.call(_plan_rows, task, settings, timeout=settings.timeout + TIMEOUT_GRACE)
-    except Expired:
+    except Expired:  # the child was killed: its successor starts importing now, not at the next object
         rows = [_failure(task, settings, "timeout", f"no result within {settings.timeout:g} s", None)]
+        child.launch()
+        _give_back(child, settings)
     except Died as err:
         rows = [_failure(task, settings, "error", f"{err} (a crash, or out of memory)", None)]
     except BaseException:  # Ctrl-C, or a fault of this side: the child is not left running
