@@ -22,6 +22,10 @@ per core by default, or an existing cluster (``--scheduler``).
 - **Deadlines hold**: each object is planned in a child process of its worker
   (:mod:`handpose._isolate`), killed when ``timeout + TIMEOUT_GRACE`` passes, so a long
   load, the hand's reach sampling or a MuJoCo check cannot overrun it.
+- **Workers at full speed**: a worker's planning child lives across objects (imports, the
+  hand's model and reach are loaded once per worker, and again only after a timeout), holds
+  its numeric libraries to one thread (N workers on N cores) and runs without the malloc
+  trimming a Dask nanny sets for its worker (:func:`worker_env`).
 - **Failures are rows**: a mesh that does not load, a bad value in one CSV row, an object
   with no grasp, a timeout: a row with ``status`` and ``error``; the batch goes on. A bad
   run-wide value is an :class:`InputError` before any work.
