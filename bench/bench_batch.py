@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from handpose.planning.batch import IN_FLIGHT_PER_WORKER, Settings, make_task, read_input, run_batch
+from handpose.planning.batch import IN_FLIGHT_PER_WORKER, Settings, make_task, read_input, run_batch, run_job
 
 
 def objects(folder: Path, count: int) -> Path:
@@ -85,8 +85,12 @@ def batch(jobs, settings, out: Path, workers: int) -> dict:
     return {"wall": wall, "first": marks[0], "rate": steady, "load": (before, load())}
 
 
-def overheads(rows: list[dict], rounds: int = 100) -> dict:
-    """Seconds per object of a Dask round trip, a child call and a part write (same rows)."""
+def overheads(rows: list[dict], job, settings, rounds: int = 100) -> dict:
+    """Seconds per object of a Dask round trip, a child call and a part write (same rows).
+
+    Also the resident memory [MB] of a worker and of its planning child after a plan.
+    """
+    import psutil
     from dask.distributed import Client, wait
 
     from handpose._isolate import Child
@@ -97,7 +101,9 @@ def overheads(rows: list[dict], rounds: int = 100) -> dict:
     cluster = LocalProcessCluster(1)
     try:
         with Client(cluster.address) as client:
-            client.submit(copy.copy, rows, pure=False).result()  # connected, warm
+            client.submit(run_job, job, settings, pure=False).result()  # connected, warm, planned once
+            worker = psutil.Process(cluster.procs[0].pid)
+            out["rss"] = [p.memory_info().rss / 1e6 for p in [worker, *worker.children(recursive=True)]]
             limit, pending, t = IN_FLIGHT_PER_WORKER, [], time.perf_counter()
             for _ in range(rounds):  # as _run_dask does: a few in flight, one result at a time
                 pending.append(client.submit(copy.copy, rows, pure=False))
@@ -168,6 +174,7 @@ def main() -> None:
                     flush=True,
                 )
         rows = _rows(jobs[0], settings)
+        over = overheads(rows, jobs[0], settings)
     wall = {w: statistics.median(r["wall"] for r in v) for w, v in runs.items()}
     rate = {w: statistics.median(r["rate"] for r in v) for w, v in runs.items()}
     print(f"  median wall: workers 0 {wall[0]:.1f} s, 1 {wall[1]:.1f} s, 2 {wall[2]:.1f} s")
@@ -179,7 +186,6 @@ def main() -> None:
         f"  2 workers vs 1: {wall[1] / wall[2]:.2f} x (target >= 1.8 on 2 cores); "
         f"steady rate {rate[2] / rate[1]:.2f} x"
     )
-    over = overheads(rows)
     per_object = over["dask"] + over["child"] + over["write"]
     print(
         f"  per-object overhead: Dask round trip {over['dask'] * 1e3:.1f} ms, planning child's call "
@@ -188,7 +194,8 @@ def main() -> None:
     )
     print(
         f"  a planning child's start (imports, once per worker and after each timeout): "
-        f"{over['child_start']:.2f} s"
+        f"{over['child_start']:.2f} s; resident memory of a worker and its planning child after a plan: "
+        f"{' + '.join(f'{r:.0f}' for r in over['rss'])} MB"
     )
     paper(plan_s, over)
     print(f"uptime load at the end: {load():.2f}")

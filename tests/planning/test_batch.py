@@ -739,8 +739,11 @@ def test_a_workers_planning_child_takes_one_thread_and_no_dask_trimming(monkeypa
     import threadpoolctl
 
     from handpose.planning import batch
+    from handpose.planning.cluster import THREAD_VARIABLES
 
     monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")
+    for name in THREAD_VARIABLES:  # an in-process nanny (another test's LocalCluster) leaves them set
+        monkeypatch.delenv(name, raising=False)
     settings = Settings(candidates=10, top=1).checked()
     children = []
     try:
@@ -758,7 +761,7 @@ def test_a_workers_planning_child_takes_one_thread_and_no_dask_trimming(monkeypa
             if in_worker:
                 assert trim is None and omp == "1" and set(threads.values()) == {1}, (trim, omp, threads)
             else:
-                assert trim == "65536" and omp == os.environ.get("OMP_NUM_THREADS"), (trim, omp)
+                assert trim == "65536" and omp is None, (trim, omp)
                 assert max(threads.values()) == max(
                     p["num_threads"] for p in threadpoolctl.threadpool_info()
                 ), threads

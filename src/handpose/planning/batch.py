@@ -25,7 +25,7 @@ per core by default, or an existing cluster (``--scheduler``).
 - **Workers at full speed**: a worker's planning child lives across objects (imports, the
   hand's model and reach are loaded once per worker, and again only after a timeout), holds
   its numeric libraries to one thread (N workers on N cores) and runs without the malloc
-  trimming a Dask nanny sets for its worker (:func:`worker_env`).
+  trimming a Dask nanny sets for its worker (:func:`handpose.planning.cluster.worker_env`).
 - **Failures are rows**: a mesh that does not load, a bad value in one CSV row, an object
   with no grasp, a timeout: a row with ``status`` and ``error``; the batch goes on. A bad
   run-wide value is an :class:`InputError` before any work.
@@ -467,22 +467,6 @@ _IDLE: dict[Any, list[Any]] = {}  # warm children by what they were prepared for
 _IDLE_LOCK = threading.Lock()
 
 
-# What a Dask worker's planning child runs with: one thread per numeric library (a worker is
-# one plan on one core: N workers on N cores must not start N x N threads), and glibc's default
-# trimming (a nanny sets MALLOC_TRIM_THRESHOLD_=65536 for its worker, which returns memory to
-# the system so often that a plan is 15-30 % slower, with 4 x the system time).
-THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
-DASK_ONLY_VARIABLES = ("MALLOC_TRIM_THRESHOLD_",)
-PRESTART_ENV = "HANDPOSE_PRESTART"  # a worker of cluster.py: start a child warmed for [hand, check]
-
-
-def worker_env(threads: int) -> dict[str, str | None]:
-    """The environment of a worker's planning process: ``threads`` per library, no Dask trimming."""
-    env: dict[str, str | None] = dict.fromkeys(THREAD_VARIABLES, str(threads))
-    env.update(dict.fromkeys(DASK_ONLY_VARIABLES))
-    return env
-
-
 def _in_dask_worker() -> bool:
     """Whether this process is a Dask worker (its plans then take one thread each)."""
     if "distributed" not in sys.modules:
@@ -524,6 +508,7 @@ def _tag(settings: Settings, threads: int | None) -> tuple[str, bool, int | None
 
 def _new_child(tag: tuple[str, bool, int | None]) -> Any:
     from handpose._isolate import Child
+    from handpose.planning.cluster import worker_env
 
     return Child(prepare=(_warm, tag), env=None if tag[2] is None else worker_env(tag[2]))
 
@@ -550,9 +535,11 @@ def _give_back(child: Any, settings: Settings) -> None:
 def prestart() -> None:
     """In a new worker of :mod:`handpose.planning.cluster`: launch its planning child at once.
 
-    The child imports and warms (``PRESTART_ENV``: ``[hand, check]``) while the worker
+    The child imports and warms (``cluster.PRESTART_ENV``: ``[hand, check]``) while the worker
     imports Dask and connects, instead of after its first task arrives.
     """
+    from handpose.planning.cluster import PRESTART_ENV
+
     text = os.environ.pop(PRESTART_ENV, None)
     if not text:
         return

@@ -24,6 +24,22 @@ from typing import Any
 MAX_RESTARTS = 10  # worker restarts in one run before it gives up
 WORKER_SATURATION = 1.0  # tasks the scheduler sends a worker per thread: none waits behind another
 
+# What a Dask worker's planning child runs with: one thread per numeric library (a worker is
+# one plan on one core: N workers on N cores must not start N x N threads), and glibc's default
+# trimming (a nanny sets MALLOC_TRIM_THRESHOLD_=65536 for its worker, which returns memory to
+# the system so often that a plan is 15-30 % slower, with 4 x the system time).
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+DASK_ONLY_VARIABLES = ("MALLOC_TRIM_THRESHOLD_",)
+PRESTART_ENV = "HANDPOSE_PRESTART"  # a worker of cluster.py: start a child warmed for [hand, check]
+
+
+def worker_env(threads: int) -> dict[str, str | None]:
+    """The environment of a worker's planning process: ``threads`` per library, no Dask trimming."""
+    env: dict[str, str | None] = dict.fromkeys(THREAD_VARIABLES, str(threads))
+    env.update(dict.fromkeys(DASK_ONLY_VARIABLES))
+    return env
+
+
 # a Dask worker without a nanny that the kernel kills when this process ends; it warms its
 # planning child, imports Dask, then reads the scheduler's address from stdin
 _WORKER = (
@@ -40,7 +56,7 @@ class LocalProcessCluster:
     The workers are in their own session (Ctrl-C reaches only this process, which kills
     them at once), die with this process (Linux), and are restarted by :meth:`revive` when
     one dies (Dask reruns its task elsewhere). Each worker and its planning child hold every
-    numeric library to one thread (:func:`handpose.planning.batch.worker_env`).
+    numeric library to one thread (:func:`worker_env`).
 
     Args:
         n: worker processes.
@@ -83,8 +99,6 @@ class LocalProcessCluster:
             )
 
     def _start(self) -> Any:
-        from handpose.planning.batch import PRESTART_ENV, worker_env
-
         env = dict(os.environ, DASK_LOGGING__DISTRIBUTED="error")
         for name, value in worker_env(1).items():
             if value is None:
