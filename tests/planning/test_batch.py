@@ -238,7 +238,13 @@ def test_a_killed_run_resumes_without_computing_an_object_twice(serial, tmp_path
 
 
 def test_ctrl_c_stops_a_two_worker_batch_at_once(tmp_path):
-    """SIGINT while both workers plan: exit 130, one line, within a second or two, nothing left running."""
+    """SIGINT while both workers plan: the workers die at once, exit 130 with one line, nothing left.
+
+    Event-based: one object's load blocks on a named pipe (its worker cannot end on its own,
+    for the 600 s timeout), SIGINT follows the first part; the workers and their planning
+    processes must then be gone within seconds (measured 0.25 s to exit on an idle machine;
+    main's nannies took 4.8 s), and the client must exit long before the stalled object could.
+    """
     folder = _objects(tmp_path / "in", 4)
     _stalling_mesh(folder)
     out = tmp_path / "c.parquet"
@@ -266,6 +272,9 @@ def test_ctrl_c_stops_a_two_worker_batch_at_once(tmp_path):
         below = _descendants(proc.pid)
         start = time.monotonic()
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends
+        while _alive(below) and time.monotonic() - start < 60:
+            time.sleep(0.02)
+        workers_gone = time.monotonic() - start
         _, err = proc.communicate(timeout=60)
         took = time.monotonic() - start
     finally:
@@ -274,11 +283,23 @@ def test_ctrl_c_stops_a_two_worker_batch_at_once(tmp_path):
         proc.wait(timeout=30)
     assert proc.returncode == 130 and err.decode().endswith("error: interrupted\n"), err.decode()
     assert "Traceback" not in err.decode()
-    assert took < 3.0, took  # measured 0.25 s on an idle machine (main: 4.8 s)
-    deadline = time.monotonic() + 10
-    while _alive(below) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not _alive(below)
+    assert len(below) >= 4 and not _alive(below)  # two workers, each with its planning child
+    assert workers_gone < 5.0, workers_gone  # killed first, before any graceful shutdown
+    assert took < 30.0, took  # the stalled object would hold a waiting client for 600 s
+
+
+def test_the_progress_bar_is_on_a_terminal_only(tmp_path):
+    """On a terminal a tqdm bar counts the objects (the plan's bar, the same class); in a pipe nothing."""
+    from tests.test_cli import run_on_terminal
+
+    folder = _objects(tmp_path / "in", 2)
+    common = ["batch", str(folder), "--candidates", "40", "--top", "1", "--workers", "0"]
+    code, stdout, terminal = run_on_terminal(*common, "--out", str(tmp_path / "t.parquet"))
+    assert code == 0 and "2 planned now" in stdout, terminal
+    assert "objects:   0%|" in terminal and "objects: 100%|" in terminal and "2/2" in terminal, terminal
+    assert "Traceback" not in terminal and "warning" not in terminal, terminal
+    r = run_cli(*common, "--out", str(tmp_path / "p.parquet"))
+    assert r.returncode == 0 and "2 planned now" in r.stdout and r.stderr == "", r.stderr
 
 
 def test_a_csv_list_with_scales_and_masses(tmp_path):
@@ -394,6 +415,13 @@ def test_an_existing_scheduler_is_used(serial, tmp_path):
         out = tmp_path / "remote.parquet"
         summary = run_batch(read_input(folder, mass=0.2), SETTINGS, out, scheduler=cluster.scheduler_address)
         assert summary.dashboard is None and summary.computed == 7
+        from dask.distributed import Client
+
+        from handpose.planning import batch
+
+        with Client(cluster.scheduler_address) as client:  # its tasks know they run in a worker
+            assert client.submit(batch._in_dask_worker, pure=False).result() is True
+        assert batch._in_dask_worker() is False
     assert _table(out) == _table(reference)
 
 
@@ -702,6 +730,47 @@ def test_an_interrupted_object_leaves_no_child(tmp_path, monkeypatch):
         batch.close_idle()
 
 
+def test_a_workers_planning_child_takes_one_thread_and_no_dask_trimming(monkeypatch):
+    """In a Dask worker: the child's numeric libraries hold one thread, without Dask's malloc trimming.
+
+    A nanny sets MALLOC_TRIM_THRESHOLD_=65536 for its worker (a plan 15-30 % slower, 4 x the
+    system time); outside a worker the child keeps this process's environment and threads.
+    """
+    import threadpoolctl
+
+    from handpose.planning import batch
+    from handpose.planning.cluster import THREAD_VARIABLES
+
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")
+    for name in THREAD_VARIABLES:  # an in-process nanny (another test's LocalCluster) leaves them set
+        monkeypatch.delenv(name, raising=False)
+    settings = Settings(candidates=10, top=1).checked()
+    children = []
+    try:
+        for in_worker in (True, False):
+            monkeypatch.setattr(batch, "_in_dask_worker", lambda in_worker=in_worker: in_worker)
+            child = batch._borrow(settings)
+            children.append(child)
+            child.start()
+            trim, omp = (
+                child.call(os.getenv, "MALLOC_TRIM_THRESHOLD_"),
+                child.call(os.getenv, "OMP_NUM_THREADS"),
+            )
+            threads = {p["internal_api"]: p["num_threads"] for p in child.call(threadpoolctl.threadpool_info)}
+            assert threads, "no numeric library found"
+            if in_worker:
+                assert trim is None and omp == "1" and set(threads.values()) == {1}, (trim, omp, threads)
+            else:
+                assert trim == "65536" and omp is None, (trim, omp)
+                assert max(threads.values()) == max(
+                    p["num_threads"] for p in threadpoolctl.threadpool_info()
+                ), threads
+    finally:
+        for child in children:
+            child.kill()
+        batch.close_idle()
+
+
 def test_a_cluster_whose_setup_fails_is_stopped(tmp_path, monkeypatch):
     """A worker that cannot start, or a client that cannot connect: scheduler and workers stopped."""
     import dask.distributed as dd
@@ -728,8 +797,10 @@ def test_a_cluster_whose_setup_fails_is_stopped(tmp_path, monkeypatch):
     monkeypatch.setattr(_cluster.LocalProcessCluster, "_start", start)
     with pytest.raises(OSError, match="cannot start a worker"):
         run_batch(read_input(folder), SETTINGS, tmp_path / "a.parquet", workers=2)
-    assert len(schedulers) == 1 and schedulers[0].status.name == "closed"
+    # the workers start first (they import while the scheduler starts): none is left, nor a scheduler
+    assert not schedulers or [s.status.name for s in schedulers] == ["closed"]
     assert len(procs) == 1 and procs[0].poll() is not None
+    schedulers.clear()
 
     def no_client(*args, **kwargs):
         raise OSError("no client")
@@ -738,7 +809,7 @@ def test_a_cluster_whose_setup_fails_is_stopped(tmp_path, monkeypatch):
     monkeypatch.setattr(dd, "Client", no_client)
     with pytest.raises(OSError, match="no client"):
         run_batch(read_input(folder), SETTINGS, tmp_path / "b.parquet", workers=1)
-    assert len(schedulers) == 2 and schedulers[1].status.name == "closed"
+    assert len(schedulers) == 1 and schedulers[0].status.name == "closed"
     assert len(procs) == 1 and procs[0].poll() is not None
 
 

@@ -22,6 +22,10 @@ per core by default, or an existing cluster (``--scheduler``).
 - **Deadlines hold**: each object is planned in a child process of its worker
   (:mod:`handpose._isolate`), killed when ``timeout + TIMEOUT_GRACE`` passes, so a long
   load, the hand's reach sampling or a MuJoCo check cannot overrun it.
+- **Workers at full speed**: a worker's planning child lives across objects (imports, the
+  hand's model and reach are loaded once per worker, and again only after a timeout), holds
+  its numeric libraries to one thread (N workers on N cores) and runs without the malloc
+  trimming a Dask nanny sets for its worker (:func:`handpose.planning.cluster.worker_env`).
 - **Failures are rows**: a mesh that does not load, a bad value in one CSV row, an object
   with no grasp, a timeout: a row with ``status`` and ``error``; the batch goes on. A bad
   run-wide value is an :class:`InputError` before any work.
@@ -463,8 +467,25 @@ _IDLE: dict[Any, list[Any]] = {}  # warm children by what they were prepared for
 _IDLE_LOCK = threading.Lock()
 
 
-def _warm(hand: str, check: bool) -> None:
-    """Run once in a new child: imports and the hand's reach, before any deadline counts."""
+def _in_dask_worker() -> bool:
+    """Whether this process is a Dask worker (its plans then take one thread each)."""
+    if "distributed" not in sys.modules:
+        return False
+    from distributed import get_worker
+
+    try:
+        get_worker()
+    except ValueError:
+        return False
+    return True
+
+
+def _warm(hand: str, check: bool, threads: int | None = None) -> None:
+    """Run once in a new child: imports and the hand's reach, before any deadline counts.
+
+    With ``threads``, the numeric libraries loaded by then are held to that many threads
+    (threadpoolctl; the environment of :func:`worker_env` holds those loaded later).
+    """
     from handpose.planning import planner  # noqa: F401
 
     if hand != "none":
@@ -473,12 +494,27 @@ def _warm(hand: str, check: bool) -> None:
         from handpose.sim.check import _mujoco
 
         _mujoco()
+    if threads is not None:
+        try:
+            from threadpoolctl import threadpool_limits
+        except ImportError:  # the environment variables still hold OpenMP and BLAS
+            return
+        threadpool_limits(threads)
+
+
+def _tag(settings: Settings, threads: int | None) -> tuple[str, bool, int | None]:
+    return (settings.hand, settings.check, threads)
+
+
+def _new_child(tag: tuple[str, bool, int | None]) -> Any:
+    from handpose._isolate import Child
+    from handpose.planning.cluster import worker_env
+
+    return Child(prepare=(_warm, tag), env=None if tag[2] is None else worker_env(tag[2]))
 
 
 def _borrow(settings: Settings) -> Any:
-    from handpose._isolate import Child
-
-    tag = (settings.hand, settings.check)
+    tag = _tag(settings, 1 if _in_dask_worker() else None)
     with _IDLE_LOCK:
         for other in [t for t in _IDLE if t != tag]:  # a new run: the old run's children go
             for child in _IDLE.pop(other):
@@ -488,12 +524,31 @@ def _borrow(settings: Settings) -> Any:
             child = idle.pop()
             if child.alive:
                 return child
-    return Child(prepare=(_warm, tag))
+    return _new_child(tag)
 
 
 def _give_back(child: Any, settings: Settings) -> None:
     with _IDLE_LOCK:
-        _IDLE.setdefault((settings.hand, settings.check), []).append(child)
+        _IDLE.setdefault(_tag(settings, 1 if _in_dask_worker() else None), []).append(child)
+
+
+def prestart() -> None:
+    """In a new worker of :mod:`handpose.planning.cluster`: launch its planning child at once.
+
+    The child imports and warms (``cluster.PRESTART_ENV``: ``[hand, check]``) while the worker
+    imports Dask and connects, instead of after its first task arrives.
+    """
+    from handpose.planning.cluster import PRESTART_ENV
+
+    text = os.environ.pop(PRESTART_ENV, None)
+    if not text:
+        return
+    hand, check = json.loads(text)
+    tag = (str(hand), bool(check), 1)
+    child = _new_child(tag)
+    child.launch()
+    with _IDLE_LOCK:
+        _IDLE.setdefault(tag, []).append(child)
 
 
 def close_idle() -> None:
@@ -532,8 +587,10 @@ def run_job(job: Job, settings: Settings, task: Task | None = None) -> list[dict
     start = time.perf_counter()
     try:
         rows = child.call(_plan_rows, task, settings, timeout=settings.timeout + TIMEOUT_GRACE)
-    except Expired:
+    except Expired:  # the child was killed: its successor starts importing now, not at the next object
         rows = [_failure(task, settings, "timeout", f"no result within {settings.timeout:g} s", None)]
+        child.launch()
+        _give_back(child, settings)
     except Died as err:
         rows = [_failure(task, settings, "error", f"{err} (a crash, or out of memory)", None)]
     except BaseException:  # Ctrl-C, or a fault of this side: the child is not left running
@@ -868,7 +925,8 @@ def run_batch(
         scheduler: address of an existing Dask scheduler (``tcp://host:8786``) instead of a
             local cluster.
         force: replan every object; the parts folder's earlier parts are removed first.
-        progress: called as ``progress(done, total, seconds)`` as objects finish.
+        progress: called as ``progress(done, total, seconds)`` once before the first object
+            (``done`` 0) and as objects finish (``handpose.cli.progress_bar`` draws it).
         announce: called with the local cluster's dashboard address.
 
     Returns:
@@ -922,6 +980,8 @@ def run_batch(
         else:
             summary.skipped += 1
     total = len(todo)
+    if progress is not None:
+        progress(0, total, 0.0)
 
     def finished(task: Task, rows: list[dict[str, Any]]) -> None:
         _write_part(folder, task, settings, rows)
@@ -959,8 +1019,6 @@ def _run_dask(
     announce: Callable[[str], None] | None,
     summary: Summary,
 ) -> None:
-    from dask.distributed import Client, wait
-
     cluster: Any = None
     client: Any = None
     try:
@@ -968,18 +1026,25 @@ def _run_dask(
             n = workers or os.cpu_count() or 1
             from handpose.planning.cluster import LocalProcessCluster
 
-            cluster = LocalProcessCluster(n)
+            # first: its workers start (and warm their planning children) while Dask imports here
+            cluster = LocalProcessCluster(n, warm=(settings.hand, settings.check))
             summary.dashboard = cluster.dashboard
             if announce is not None:
                 announce(cluster.dashboard)
+            from dask.distributed import Client
+
             client = Client(cluster.address)
         else:
+            from dask.distributed import Client
+
             try:
                 client = Client(scheduler, timeout=30)
             except OSError as err:
                 raise InputError(f"cannot reach the Dask scheduler at '{scheduler}': {err}") from err
         n_workers = len(client.scheduler_info().get("workers", {})) if cluster is None else cluster.n
         limit = IN_FLIGHT_PER_WORKER * max(1, n_workers or workers or 1)
+        from dask.distributed import wait
+
         queue = iter(todo)
         pending: dict[Any, Task] = {}
 
@@ -1046,23 +1111,3 @@ def _assemble(tasks: list[Task], folder: Path, out: Path, settings: Settings) ->
     pq.write_table(table, sink)
     write_atomic(out, sink.getvalue().to_pybytes())
     return table.num_rows, failed
-
-
-def progress_bar(stream: Any = sys.stderr) -> Callable[[int, int, float], None]:
-    """A one-line progress bar: objects done / total, rate, ETA."""
-
-    def report(done: int, total: int, seconds: float) -> None:
-        rate = done / seconds if seconds > 0 else 0.0
-        eta = (total - done) / rate if rate > 0 else math.inf
-        width = 30
-        filled = int(width * done / max(total, 1))
-        eta_text = f"{eta:.0f} s" if math.isfinite(eta) else "?"
-        stream.write(
-            f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} objects, "
-            f"{rate:.2f}/s, ETA {eta_text}   "
-        )
-        if done == total:
-            stream.write("\n")
-        stream.flush()
-
-    return report
