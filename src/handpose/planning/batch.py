@@ -208,9 +208,9 @@ class Settings:
         )
         check_scene(Scene(**resolved.scene_fields()))
         if resolved.check:
-            from handpose.sim.check import _mujoco
+            from handpose.sim.engine import mujoco_module
 
-            _mujoco()
+            mujoco_module()
         return resolved
 
     def result_fields(self) -> dict[str, Any]:
@@ -491,9 +491,9 @@ def _warm(hand: str, check: bool, threads: int | None = None) -> None:
     if hand != "none":
         planner.hand_reach(hand)
     if check:
-        from handpose.sim.check import _mujoco
+        from handpose.sim.engine import mujoco_module
 
-        _mujoco()
+        mujoco_module()
     if threads is not None:
         try:
             from threadpoolctl import threadpool_limits

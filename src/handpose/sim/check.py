@@ -32,7 +32,6 @@ __all__ = [
     "SimModel",
     "SimSettings",
     "Trajectory",
-    "_mujoco",
     "check_input",
     "default_cases",
     "hand_torques",
