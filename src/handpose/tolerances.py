@@ -125,6 +125,13 @@ class Tolerances:
             matrix, relative to its trace over its size.
         ipm_refine_below: share of the starting complementarity below which the batch
             solver refines its KKT solves.
+        numeric_gtol: gradient norm at which the numeric cross-check of the paper's posture
+            (BFGS on V scaled to ~1) stops.
+        exit_tie: [object sizes] ray crossings this close count as one (two pieces that
+            touch), where the planner's rays exit the object.
+        ray_start_hull: [object sizes] depth inside the hull at which a planner's ray starts.
+        ray_start_mesh: [object sizes] depth inside the real mesh at which a planner's ray
+            starts (deeper than on the hull: a mesh's facets are less exact).
         sim_drift: [m] largest COM displacement from the start, at the end, of a simulated
             case that holds (:mod:`handpose.sim.run`; the check's criteria are absolute).
         sim_turn: [rad] largest rotation from the start, at the end, of a case that holds.
@@ -195,6 +202,11 @@ class Tolerances:
     ipm_interior: float = 1e-8
     ipm_regularization: float = 1e-13
     ipm_refine_below: float = 1e-5
+    # core/posture, geometry/surface
+    numeric_gtol: float = 1e-13
+    exit_tie: float = 1e-6
+    ray_start_hull: float = 1e-9
+    ray_start_mesh: float = 1e-6
     # sim/
     sim_drift: float = 0.002
     sim_turn: float = math.radians(2.0)

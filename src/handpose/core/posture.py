@@ -28,7 +28,6 @@ from handpose.inputs import DEFAULT_GRAVITY, check_angles, check_gravity
 from handpose.tolerances import tol
 
 UP = np.array([0.0, 0.0, 1.0])
-NUMERIC_GTOL = 1e-13  # BFGS gradient tolerance of the numeric cross-check (V scaled to ~1)
 
 
 def direction_from_angles(phi: float, theta: float) -> np.ndarray:
@@ -279,7 +278,7 @@ def numeric_direction(grasp: Grasp, g: float = DEFAULT_GRAVITY) -> np.ndarray:
     thetas = np.linspace(-math.pi, math.pi, 12, endpoint=False)
     starts = sorted((f(np.array([p, t]))[0], p, t) for p in phis for t in thetas)[:4]
     found = [
-        minimize(f, np.array([p, t]), jac=True, method="BFGS", options={"gtol": NUMERIC_GTOL})
+        minimize(f, np.array([p, t]), jac=True, method="BFGS", options={"gtol": tol.numeric_gtol})
         for _, p, t in starts
     ]
     best = min(found, key=lambda res: res.fun)  # the first of the least

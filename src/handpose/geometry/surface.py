@@ -16,11 +16,9 @@ import numpy as np
 from handpose.geometry.objects import RigidObject
 from handpose.tolerances import tol
 
-__all__ = ["EXIT_BLOCK", "EXIT_TIE", "PATCH", "PATCH_ANGLE", "RAY_START", "Projection", "Surface", "TipFit"]
+__all__ = ["EXIT_BLOCK", "PATCH", "PATCH_ANGLE", "Projection", "Surface", "TipFit"]
 
-EXIT_TIE = 1e-6  # [object sizes] ray crossings this close count as one (touching pieces)
 EXIT_BLOCK = 1 << 21  # ray-facet pairs per block of the hull's ray casting (16 MB per array)
-RAY_START = {True: 1e-9, False: 1e-6}  # [object sizes] inside the hull / the mesh, a ray starts this deep
 PATCH = 0.25  # [tip radii] on the real surface, a pad rests on the surface this far around its contact ...
 PATCH_ANGLE = math.radians(35.0)  # ... whose normals are within this of the contact's (not a rim or an edge)
 
@@ -91,8 +89,8 @@ class Surface:
         return Projection(closest, normals, facets, np.asarray(distances, dtype=float))
 
     def inward(self, p: np.ndarray, n: np.ndarray) -> np.ndarray:
-        """Surface points p (outward normals n) moved ``RAY_START`` object sizes inside, where rays start."""
-        return p - RAY_START[self.on_hull] * self.size * n
+        """Surface points p (outward normals n) moved inside, where rays start (``tol.ray_start_*``)."""
+        return p - (tol.ray_start_hull if self.on_hull else tol.ray_start_mesh) * self.size * n
 
     def exit(self, p: np.ndarray, d: np.ndarray, least: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(exit points, their facets' normals) of rays p + t d (d unit) leaving the surface.
@@ -124,7 +122,7 @@ class Surface:
 
         The ray starts inside one piece (depth 1); each surface it crosses leaves a piece
         (its outward normal along the ray) or enters one; crossings within
-        ``EXIT_TIE * size`` of each other count together (two pieces that touch), and the
+        ``tol.exit_tie * size`` of each other count together (two pieces that touch), and the
         ray leaves the object where the depth reaches 0.
         """
         from trimesh.ray.ray_triangle import ray_triangle_id
@@ -137,12 +135,12 @@ class Surface:
             return points, normals
         step = np.where(np.einsum("ij,ij->i", self.normals[tri], d[ray]) > 0, -1, 1)
         # a ray through an edge or a vertex hits each face there: one crossing per direction
-        key = np.column_stack([ray, step, np.round(where / (EXIT_TIE * self.size))])
+        key = np.column_stack([ray, step, np.round(where / (tol.exit_tie * self.size))])
         _, once = np.unique(key, axis=0, return_index=True)
         tri, ray, where, step = tri[once], ray[once], where[once], step[once]
         t = np.einsum("ij,ij->i", where - p[ray], d[ray])
         order = np.lexsort((t, ray))
-        tie = EXIT_TIE * self.size
+        tie = tol.exit_tie * self.size
         for r in np.unique(ray):
             hits = order[ray[order] == r]
             hits = hits[t[hits] > 0]
