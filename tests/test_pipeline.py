@@ -70,7 +70,7 @@ def test_check_hand_names_a_known_hand_or_none():
     [
         ({"method": "magic"}, "unknown posture method"),
         ({"hand": "alegro"}, "unknown hand"),
-        ({"margin": -1.0}, ""),
+        ({"margin": -1.0}, r"margin must be in \[1, 100\], got -1.0"),
     ],
 )
 def test_check_scene_refuses_bad_values_before_loading(change, match):
