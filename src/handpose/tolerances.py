@@ -58,6 +58,10 @@ class Tolerances:
         cone_solve: relative accuracy of the exact cone programs (forces at a posture, the
             margin programs, every single Clarabel solve).
         cone_sweep: relative accuracy of the posture sweep, which only ranks directions.
+        screen_bound: relative slack of the planner's push-free bound: a candidate skips the
+            pushed screen only when its bound exceeds the cost it must beat by more than this
+            share (far above the sweep's accuracy ``cone_sweep``, so that the solvers'
+            rounding never skips a candidate the pushed screen would have ranked higher).
         cone_margin: friction-cone margin (in units of Mg, over pushes and squeezes with
             |(u, a)| <= 1) above which a grasp counts as able to hold. The margin is the
             least cone slack of the margin program's point, evaluated from the rows (not
@@ -161,6 +165,7 @@ class Tolerances:
     rank: float = 1e-10
     cone_solve: float = 1e-9
     cone_sweep: float = 1e-6
+    screen_bound: float = 1e-4
     cone_margin: float = 1e-6
     mu_zero: float = 1e-3
     refine: float = 1e-9

@@ -9,6 +9,7 @@ import pytest
 
 from handpose.core.contacts import project_contacts
 from handpose.core.grasp import build_grasp
+from handpose.exceptions import HandposeError
 from handpose.friction.directions import fibonacci_sphere
 from handpose.friction.model import FrictionModel
 from handpose.friction.result import friction_result
@@ -158,3 +159,39 @@ def test_a_frictionless_question_gets_information_not_advice():
     assert "would have to pull (best friction-cone margin" in sol.reason
     assert "frictionless contacts push only along their normals" in sol.reason
     assert "more friction" not in sol.reason and "smaller margin" not in sol.reason
+
+
+@pytest.mark.parametrize("name", ["box", "egg", "bottle"])
+def test_the_push_free_cost_bounds_the_pushed_one_at_every_posture(name):
+    """push_free_costs <= cost_matrix (and least_costs) on random grasps and postures, squeezed or not.
+
+    Infeasible without the pushes (inf) implies infeasible with them; the bound is not vacuous:
+    it is finite wherever the pushed cost is, and strictly below it at most postures.
+    """
+    from handpose.friction.search import cost_matrix, least_costs, push_free_costs
+    from handpose.geometry.surface import Surface
+
+    obj = load_object(name)
+    rng = np.random.default_rng(7)
+    points, _ = Surface(obj).sample(rng, 3 * 40)
+    models = []
+    for i, p in enumerate(points.reshape(40, 3, 3)):
+        try:
+            grasp = build_grasp(obj, project_contacts(obj, p))
+        except HandposeError:  # coincident or collinear draws
+            continue
+        squeeze = obj.mass * 9.81 if i % 2 else 0.0
+        models.append(FrictionModel(grasp, 0.5, 9.81, margin=2.0, min_normal=squeeze, push=0.3))
+    U = rng.normal(size=(48, 3))
+    U /= np.linalg.norm(U, axis=1, keepdims=True)
+    bound, pushed = push_free_costs(models, U), cost_matrix(models, U)
+    assert len(models) >= 30 and np.isfinite(pushed).sum() >= 50
+    assert np.all(bound <= pushed * (1 + 1e-6))  # inf <= inf: infeasible without pushes, so with them
+    assert np.all(np.isfinite(bound[np.isfinite(pushed)]))
+    assert (bound[np.isfinite(pushed)] < 0.99 * pushed[np.isfinite(pushed)]).mean() > 0.5
+    least, _ = least_costs(models, U)
+    np.testing.assert_array_equal(least, pushed.min(axis=1))
+    assert np.all(bound.min(axis=1) <= least * (1 + 1e-6))
+    # a mask solves the chosen pairs only, the others inf
+    mask = rng.random(pushed.shape) < 0.3
+    np.testing.assert_allclose(cost_matrix(models, U, mask), np.where(mask, pushed, np.inf), rtol=1e-9)

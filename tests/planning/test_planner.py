@@ -356,23 +356,25 @@ def test_the_screen_runs_in_chunks_with_the_answer_of_one_batch(monkeypatch, box
     """Screened SCREEN_CHUNK candidates at a time (memory bounded by the chunk), the plan is unchanged."""
     import handpose.friction.search as friction
     import handpose.planning.planner as planner
-    from handpose.io.report import plan_json
 
     sizes = []
-    real = friction.least_costs
+    real = friction.push_free_costs
 
     def spy(models, U):
         sizes.append(len(models))
         return real(models, U)
 
     monkeypatch.setattr(planner, "SCREEN_CHUNK", 16)
-    monkeypatch.setattr(friction, "least_costs", spy)
+    monkeypatch.setattr(friction, "push_free_costs", spy)
     chunked = plan(Scene(object="box"), top=4, candidates=200)
     assert sizes and max(sizes) <= 16 and len(sizes) >= 200 // 16
-    assert plan_json(chunked) == plan_json(box_plan)
-    # a batch's interior-point steps are shared: screened costs agree to rounding, the verdicts exactly
-    np.testing.assert_allclose(chunked.screened[1], box_plan.screened[1], rtol=1e-9)
+    # the bound skips other candidates chunk by chunk (stages["feasible"] counts them): the grasps agree
+    assert _grasps_json(chunked) == _grasps_json(box_plan)
     np.testing.assert_array_equal(chunked.screened[0], box_plan.screened[0])
+    # a batch's interior-point steps are shared: screened costs agree to rounding where both screened
+    both = np.isfinite(chunked.screened[1]) & np.isfinite(box_plan.screened[1])
+    assert both.sum() >= 20
+    np.testing.assert_allclose(chunked.screened[1][both], box_plan.screened[1][both], rtol=1e-9)
 
 
 def test_without_a_hand_the_hand_stages_are_not_evaluated(box_plan, tmp_path):
@@ -463,13 +465,13 @@ def test_the_screen_sees_each_candidate_once_and_refines_around_the_optimum(monk
     from handpose.planning.planner import COARSE_DIRECTIONS, LOCAL_DIRECTIONS
 
     calls = []
-    real = friction.least_costs
+    real = friction.push_free_costs
 
     def spy(models, U):
         calls.append((len(models), len(U)))
         return real(models, U)
 
-    monkeypatch.setattr(friction, "least_costs", spy)
+    monkeypatch.setattr(friction, "push_free_costs", spy)
     result = plan(Scene(object="box"), top=2, candidates=200)
     assert calls[0][1] == COARSE_DIRECTIONS and all(d == LOCAL_DIRECTIONS for _, d in calls[1:])
     assert sum(n for n, _ in calls) == len(result.screened[1]) <= result.stages["sampled"] == 200
@@ -486,3 +488,38 @@ def test_the_hand_is_put_on_few_candidates(egg_plan):
     st = egg_plan.stages
     assert len(egg_plan.grasps) == 4 <= st["reachable"] <= min(2 * 4 + 2, MAX_REALIZE * 4 + LOCAL_SEEDS)
     assert st["exact"] <= 3 * 4
+
+
+def _grasps_json(result):
+    """The plan's JSON without the stage counts (the push-free bound changes ``feasible`` only)."""
+    import json
+
+    from handpose.io.report import plan_json
+
+    doc = json.loads(plan_json(result))
+    doc.pop("stages", None)
+    return json.dumps(doc, sort_keys=True)
+
+
+@pytest.mark.parametrize(
+    ("name", "hand", "candidates"),
+    [("box", None, 400), ("cylinder", None, 400), ("egg", "allegro_right", 300)],
+)
+def test_the_push_free_bound_changes_no_grasp(monkeypatch, name, hand, candidates):
+    """The plan's grasps with the bound are those of every candidate screened with the pushes (fixed seed).
+
+    And the bound does skip candidates (NaN screened costs); every candidate screened with
+    the pushes has the screened cost of the full screen.
+    """
+    import handpose.planning.planner as planner
+
+    scene = Scene(object=name, hand=hand)
+    monkeypatch.setattr(planner, "BOUND_SCREEN", False)
+    full = plan(scene, top=3, candidates=candidates, seed=5)
+    monkeypatch.setattr(planner, "BOUND_SCREEN", True)
+    bounded = plan(scene, top=3, candidates=candidates, seed=5)
+    assert full.grasps and _grasps_json(bounded) == _grasps_json(full)
+    assert bounded.stages["exact"] == full.stages["exact"]
+    skipped = np.isnan(bounded.screened[1])
+    assert skipped.sum() >= 0.1 * len(skipped) and not np.isnan(full.screened[1]).any()
+    np.testing.assert_allclose(bounded.screened[1][~skipped], full.screened[1][~skipped], rtol=1e-9)

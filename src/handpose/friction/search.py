@@ -335,33 +335,87 @@ def least_costs(models: list[FrictionModel], U: np.ndarray) -> tuple[np.ndarray,
         (cost (n,) [N^2], inf where no direction holds; u (n, 3), the best direction).
     """
     U = np.atleast_2d(np.asarray(U, dtype=float))
+    V = cost_matrix(models, U)
+    j = np.argmin(V, axis=1) if len(models) else np.zeros(0, dtype=np.int64)
+    return V[np.arange(len(models)), j], U[j]
+
+
+def cost_matrix(models: list[FrictionModel], U: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    """(n, D) each model's optimal cost at each push direction [N^2] (inf: it does not hold), one batch.
+
+    Args:
+        models: friction models of the grasps.
+        U: (D, 3) unit push directions.
+        mask: (n, D) bool, the pairs to solve (the others are inf); None: all.
+    """
+    return _cost_matrix(models, U, rest_only=False, mask=mask)
+
+
+def push_free_costs(models: list[FrictionModel], U: np.ndarray) -> np.ndarray:
+    """(n, D) a lower bound of :func:`cost_matrix`: the same programs without their pushed states [N^2].
+
+    The fixed-posture program is ``min |Phi_e u|^2 + |y|^2`` subject to rows ``h(u) + Sy y``
+    in a product of cones; with pushes those rows are the rest state's (the first
+    ``rows.rest``: the cones, the squeeze, torque limits) followed by six pushed copies
+    (cones and torque limits under ``+-P M g``). Dropping the pushed copies keeps the same
+    unknowns and the same cost and only removes constraints, so at every direction u the
+    program without them is a relaxation: its feasible set contains the pushed program's,
+    its optimum is at most the pushed optimum (and is inf only where the pushed one is
+    inf too). A direction the batch solver proves infeasible counts as inf (the pushed
+    program, with more rows, is infeasible there too); one it fails to solve otherwise
+    counts as its ``|Phi_e u|^2`` (the cost at y = 0, a lower bound whatever y is), so a
+    solver failure never raises the bound. The rest state has 3-7 cones where the pushed
+    program has 21-49, so this costs a fraction of the pushed screen.
+
+    Args:
+        models: friction models of the grasps.
+        U: (D, 3) unit push directions.
+    """
+    return _cost_matrix(models, U, rest_only=True, mask=None)
+
+
+def _cost_matrix(
+    models: list[FrictionModel], U: np.ndarray, rest_only: bool, mask: np.ndarray | None
+) -> np.ndarray:
+    """:func:`cost_matrix` (every row) or :func:`push_free_costs` (the rest state's rows only)."""
+    U = np.atleast_2d(np.asarray(U, dtype=float))
     D = len(U)
-    cost = np.full(len(models), math.inf)
-    best = np.zeros((len(models), 3))
+    out = np.full((len(models), D), math.inf)
     programs = [m.program for m in models]
     groups: dict[tuple[Any, ...], list[int]] = {}
     for i, p in enumerate(programs):
-        groups.setdefault((tuple(p.rows.dims.tolist()), p.free_dims), []).append(i)
+        dims = p.rows.dims[: p.rows.rest_cones] if rest_only else p.rows.dims
+        groups.setdefault((tuple(dims.tolist()), p.free_dims), []).append(i)
     for (dims_key, k), idx in groups.items():
         dims = np.array(dims_key, dtype=np.int64)
-        H = np.concatenate([programs[i].rows.h(U) for i in idx])
+        if rest_only:
+            r = [programs[i].rows.rest for i in idx]
+            H = np.concatenate(
+                [U @ programs[i].rows.Su[:n].T + programs[i].rows.s0[:n] for i, n in zip(idx, r)]
+            )
+        else:
+            H = np.concatenate([programs[i].rows.h(U) for i in idx])
         V = np.concatenate([programs[i].base_cost(U) for i in idx])
         allowed = np.concatenate([programs[i].allowed(U) for i in idx])
+        if mask is not None:
+            allowed &= np.asarray(mask, dtype=bool)[idx].ravel()
         feasible = socp.in_cones(H, dims) & allowed
         rest = np.flatnonzero(~feasible & allowed)
         if k and len(rest):
-            G = np.stack([programs[i].G for i in idx])[rest // D]
+            if rest_only:
+                G = np.stack([programs[i].G[:n] for i, n in zip(idx, r)])[rest // D]
+            else:
+                G = np.stack([programs[i].G for i in idx])[rest // D]
             first = programs[idx[0]]  # P and c depend on the free dimension k alone
             status, Y = socp.solve_batch(first.P, first.c, G, H[rest], dims, tol.cone_sweep)
             ok = status == socp.OPTIMAL
             feasible[rest[ok]] = True
             V[rest[ok]] += (Y[ok] ** 2).sum(axis=1)
-        V = np.where(feasible, V, math.inf).reshape(len(idx), D)
-        j = np.argmin(V, axis=1)
-        for row, i in enumerate(idx):
-            cost[i] = V[row, j[row]] * programs[i].Mg ** 2
-            best[i] = U[j[row]]
-    return cost, best
+            if rest_only:  # not solved, not proved infeasible: |Phi_e u|^2 still bounds the cost
+                feasible[rest[~ok & (status != socp.INFEASIBLE)]] = True
+        Mg2 = np.array([programs[i].Mg ** 2 for i in idx])
+        out[idx] = np.where(feasible, V, math.inf).reshape(len(idx), D) * Mg2[:, None]
+    return out
 
 
 def unheld_push_reason(model: FrictionModel) -> str:

@@ -18,7 +18,14 @@ runs the stages on one table of candidates (:class:`Candidates`):
    (:meth:`handpose.geometry.surface.Surface.project`), then the least cost over a coarse
    set of postures, one batched cone program for all
    (:func:`handpose.friction.search.least_costs`); candidates that hold at no coarse
-   posture are dropped.
+   posture are dropped. The pushed screen is paid only where it can change the answer:
+   first every candidate's push-free cost at the same postures
+   (:func:`handpose.friction.search.push_free_costs`, the program without its six pushed
+   states, a few times cheaper), a lower bound of its pushed screened cost; then the
+   pushed screen, least bound first, in waves, until the bound of every candidate left
+   exceeds the K-th least pushed cost found in the round, K the exact optimizations the
+   round can still receive (see :meth:`Planner.screen_costs`: those candidates can never
+   be optimized exactly, so the plan is the same as with every candidate screened).
 3. **Exact** global posture optimization (the pipeline up to the posture,
    :func:`handpose.pipeline.solve_contacts`), best screened first, for the candidates
    whose screened cost is within ``EXACT_WITHIN`` of the best exact cost so far (the screen
@@ -100,6 +107,8 @@ LOCAL_SHARE = 0.3  # ... with this share of the candidate budget ...
 LOCAL_STEPS = (0.1, 0.04, 0.015)  # [object sizes] ... in rounds moving the contacts this far ...
 LOCAL_DIRECTIONS = 16  # ... each move screened at this many postures ...
 LOCAL_CAP = 0.35  # [rad] ... within this angle of its seed's optimal posture (a move shifts it little)
+BOUND_SCREEN = True  # the push-free bound before the pushed screen (False: every candidate pushed)
+SCREEN_WAVE = 16  # candidates per wave of the pushed screen at least (and twice the exact budget)
 EXACT_WITHIN = 1.1  # exact optimization for screened costs up to this x the best exact one
 MAX_EXACT = 1 / 64  # exact optimizations of the first screen at most, a share of the candidates ...
 MIN_EXACT = 8  # ... and at least this many
@@ -124,7 +133,8 @@ class Plan:
         object: the object.
         settings: hand, mu, margin, min_normal, top, candidates (asked for), seed (as used).
         stages: how many candidates each stage kept: ``sampled``, ``feasible`` (hold at
-            some screened posture), ``exact`` (optimized exactly), ``reachable`` (a valid
+            some screened posture; with the pushes, or, for those the push-free bound ruled
+            out of the exact stage, without them), ``exact`` (optimized exactly), ``reachable`` (a valid
             hand configuration), ``torque_ok`` (within the torque limits), ``checked`` and
             ``held`` (the physics check). ``reachable`` and ``torque_ok`` are None without a
             hand: nothing was evaluated.
@@ -132,7 +142,9 @@ class Plan:
         reason: why no grasp survived, or None.
         timings: seconds per stage.
         screened: every screened contact set (n, 3, 3) (on the touched surface) with its screened
-            cost (n,) [N^2] (inf: holds at no screened posture), for benchmarks and tools.
+            cost (n,) [N^2] (inf: holds at no screened posture; NaN: not screened with the
+            pushes, its push-free bound already above the costs it had to beat), for
+            benchmarks and tools.
         notes: what the plan did otherwise than asked, in words (fewer candidates sampled
             than asked for, and why).
     """
@@ -166,7 +178,10 @@ class Candidates:
     Attributes:
         points: (n, 3, 3) the contact points as sampled [m].
         positions: (n, 3, 3) the same on the touched surface (the screen's projection) [m].
-        screened: (n,) least cost over the screen's postures [N^2]; inf: none holds.
+        screened: (n,) least cost over the screen's postures [N^2]; inf: none holds; NaN:
+            not screened with the pushes, its ``bound`` proves it cannot be optimized exactly.
+        bound: (n,) least push-free cost over the same postures [N^2], at most ``screened``
+            (inf: none holds even without the pushes).
         exact: (n,) the exact optimum's cost [N^2]; NaN: not optimized, inf: no posture holds.
         round: (n,) 0 for the first samples, r for the r-th refinement round.
         holds: (n,) with a hand, 1 where it holds the exact posture (with the planning
@@ -176,6 +191,7 @@ class Candidates:
     points: np.ndarray = field(default_factory=lambda: np.empty((0, 3, 3)))
     positions: np.ndarray = field(default_factory=lambda: np.empty((0, 3, 3)))
     screened: np.ndarray = field(default_factory=lambda: np.empty(0))
+    bound: np.ndarray = field(default_factory=lambda: np.empty(0))
     exact: np.ndarray = field(default_factory=lambda: np.empty(0))
     round: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
     holds: np.ndarray = field(default_factory=lambda: np.empty(0))
@@ -183,9 +199,19 @@ class Candidates:
     def __len__(self) -> int:
         return len(self.screened)
 
-    def extend(self, points: np.ndarray, positions: np.ndarray, screened: np.ndarray, round_: int) -> range:
-        """Append screened rows; return their indices."""
+    def extend(
+        self,
+        points: np.ndarray,
+        positions: np.ndarray,
+        screened: np.ndarray,
+        round_: int,
+        bound: np.ndarray | None = None,
+    ) -> range:
+        """Append screened rows (``bound`` None: the screened costs); return their indices."""
         first = len(self)
+        self.bound = np.concatenate(
+            [self.bound, np.asarray(screened if bound is None else bound, dtype=float)]
+        )
         self.points = np.concatenate([self.points, np.reshape(points, (-1, 3, 3))])
         self.positions = np.concatenate([self.positions, np.reshape(positions, (-1, 3, 3))])
         self.screened = np.concatenate([self.screened, np.asarray(screened, dtype=float)])
@@ -333,7 +359,7 @@ class Planner:
         t = time.perf_counter()
         self.timings["exact"] = 0.0
         rows = self.screen(points, 0)
-        self.optimize(rows, max(MIN_EXACT, int(MAX_EXACT * self.candidates)))
+        self.optimize(rows, self.exact_budget(0))
         self.refine(first)
         self.timings["screen"] = time.perf_counter() - t - self.timings["exact"]
         t = time.perf_counter()
@@ -381,7 +407,6 @@ class Planner:
         At the postures U (None: ``COARSE_DIRECTIONS`` over the sphere). A chunk's grasps
         and models are dropped once its costs are known (memory is bounded by the chunk).
         """
-        import handpose.friction.search as friction_search
         from handpose.friction.directions import fibonacci_sphere
 
         if U is None:
@@ -392,9 +417,73 @@ class Planner:
             self.counts["sampled"] += len(chunk)
             kept, positions, models = self.models(chunk)
             if models:
-                costs, _ = friction_search.least_costs(models, U)
-                self.table.extend(chunk[kept], positions, costs, round_)
+                costs, bound = self.screen_costs(models, U, round_)
+                self.table.extend(chunk[kept], positions, costs, round_, bound)
         return range(first, len(self.table))
+
+    def exact_budget(self, round_: int) -> int:
+        """Exact optimizations of a round's own candidates at most (round 0: the first screen)."""
+        if round_ == 0:
+            return max(MIN_EXACT, int(MAX_EXACT * self.candidates))
+        return max(MIN_LOCAL_EXACT, int(LOCAL_EXACT * self.candidates))
+
+    def screen_costs(self, models: list[Any], U: np.ndarray, round_: int) -> tuple[np.ndarray, np.ndarray]:
+        """(screened (n,), bound (n,)) of a round's models: the pushed screen only where it can matter.
+
+        The bound B(i, u) is the push-free cost (:func:`handpose.friction.search.push_free_costs`),
+        at most the pushed cost C(i, u) at every posture u. Why a candidate left unscreened
+        (NaN) is never optimized exactly, so that the plan is the one of every candidate
+        screened: a round's exactly optimized rows are always the least screened of its
+        rows not optimized yet (:meth:`optimize` takes them in that order, :meth:`pull`
+        takes the least over all rounds, so the least of its own round), at most K = the
+        round's :meth:`exact_budget` plus the pulls left (the pull budget only shrinks): a
+        prefix of length <= K of the round's screened order. Let c be a cost that K rows of
+        the round are known not to exceed (the K-th least of their pushed costs, or of
+        upper bounds of them: a pushed cost at one posture). A posture u with B(i, u) > c
+        has C(i, u) > c: it cannot give a screened cost <= c, so it is not solved; if the
+        least pushed cost over the postures solved is <= c it is the screened cost exactly,
+        else every posture of i costs more than c, K rows precede i, and it is never
+        reached (NaN, left out of the exact order). The slack ``tol.screen_bound`` keeps the
+        solvers' rounding from deciding. An upper bound of c first, from the least-bound
+        candidates' pushed costs at their least-bound posture; then the candidates in waves
+        of ``max(SCREEN_WAVE, 2 K)``, least bound first, c falling as they go.
+        """
+        import handpose.friction.search as friction_search
+
+        if not BOUND_SCREEN:
+            costs, _ = friction_search.least_costs(models, U)
+            return costs, costs.copy()
+        B = friction_search.push_free_costs(models, U)
+        bound = B.min(axis=1)
+        screened = np.where(np.isfinite(bound), math.nan, math.inf)  # infeasible without pushes: with them
+        K = self.exact_budget(round_) + self.pulls
+        t = self.table
+        known = t.screened[(t.round == round_) & np.isfinite(t.screened)]
+        order = np.flatnonzero(np.isfinite(bound))
+        order = order[np.argsort(bound[order], kind="stable")]
+        wave = max(SCREEN_WAVE, 2 * K)
+
+        def kth(values: np.ndarray) -> float:
+            return float(np.partition(values, K - 1)[K - 1]) if len(values) >= K else math.inf
+
+        c = kth(known)
+        if not math.isfinite(c) and len(order):  # an upper bound of c: pushed costs at one posture each
+            first = order[:wave]
+            mask = np.zeros(B.shape, dtype=bool)
+            mask[first, np.argmin(B[first], axis=1)] = True
+            upper = friction_search.cost_matrix([models[i] for i in first], U, mask[first]).min(axis=1)
+            c = kth(np.concatenate([known, upper[np.isfinite(upper)]]))
+        for start in range(0, len(order), wave):
+            take = order[start : start + wave]
+            take = take[bound[take] <= c * (1 + tol.screen_bound)]
+            if not len(take):
+                break  # least bound first: the rest are above c too
+            mask = B[take] <= c * (1 + tol.screen_bound)
+            costs = friction_search.cost_matrix([models[i] for i in take], U, mask).min(axis=1)
+            screened[take] = np.where(costs <= c, costs, math.nan)  # above c: never optimized
+            known = np.concatenate([known, costs[costs <= c]])
+            c = min(c, kth(known))
+        return screened, bound
 
     def models(self, chunk: np.ndarray) -> tuple[list[int], np.ndarray, list[Any]]:
         """(rows of the chunk with a usable grasp, their projected contacts, their friction models)."""
@@ -497,7 +586,7 @@ class Planner:
                 u = np.asarray(self.solutions[k].posture.push_direction, dtype=float)
                 self.screen(moved[j :: len(best)], r + 1, cap_directions(u, LOCAL_DIRECTIONS, LOCAL_CAP))
             rows = range(first_row, len(self.table))
-            self.optimize(rows, max(MIN_LOCAL_EXACT, int(LOCAL_EXACT * self.candidates)))
+            self.optimize(rows, self.exact_budget(r + 1))
 
     def seeds(self) -> list[int]:
         """The rows of the best exact candidates, none the hand is known not to hold.
@@ -584,7 +673,10 @@ class Planner:
         """How many candidates each stage kept."""
         stages: dict[str, int | None] = dict.fromkeys(STAGES, 0)
         stages["sampled"], stages["exact"] = self.counts["sampled"], self.counts["exact"]
-        stages["feasible"] = int(np.isfinite(self.table.screened).sum())
+        t = self.table  # skipped by the bound (NaN): they hold without the pushes at least
+        stages["feasible"] = int(
+            (np.isfinite(t.screened) | (np.isnan(t.screened) & np.isfinite(t.bound))).sum()
+        )
         if self.hand is None:  # nothing reaches or has torques: not evaluated
             stages["reachable"] = stages["torque_ok"] = None
         else:  # every candidate the hand was put on (valid with the planning margins)
