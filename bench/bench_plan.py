@@ -10,7 +10,9 @@ NAME]``. On the shipped objects, with the pipeline's defaults (mu 0.5, S = 2, FN
    meshes (random objects 000-002 at their URDFs' scale 0.015, and the mug). It uses the
    public API only (``handpose.plan``, ``handpose.solve``), so the same command measures
    an older checkout (``PYTHONPATH=/old/src``). Wall seconds and process (CPU) seconds
-   both: on a loaded machine the CPU ratio is the steadier one. Then
+   both: on a loaded machine the CPU ratio is the steadier one. Where the planner has the
+   push-free bound (``planner.BOUND_SCREEN``), the plan is also timed without it ("before",
+   every candidate screened with the pushes), alternating, in the same run. Then
 
 1. speed: a whole plan with the Allegro hand and without, and candidates per second of
    each stage (screen; exact: the global posture optimization, with the hand the whole
@@ -94,13 +96,32 @@ def speed_objects(data: str | None) -> list[tuple[str, float | None]]:
     return out
 
 
+def _timed_plan(handpose, scene, bound: bool | None):
+    """(plan, wall s, cpu s) with the push-free bound on or off (None: the planner's default)."""
+    import handpose.planning.planner as planner
+
+    old = getattr(planner, "BOUND_SCREEN", None)
+    if bound is not None and old is not None:
+        planner.BOUND_SCREEN = bound
+    try:
+        wall, cpu = time.perf_counter(), time.process_time()
+        result = handpose.plan(scene)
+        return result, time.perf_counter() - wall, time.process_time() - cpu
+    finally:
+        if old is not None:
+            planner.BOUND_SCREEN = old
+
+
 def speed(data: str | None) -> None:
     """Print the plan's seconds and its ratio to one solve, per object, with the hand and without."""
     import handpose
+    import handpose.planning.planner as planner
 
+    compare = hasattr(planner, "BOUND_SCREEN")
     print(
         f"{'object':<12} {'hand':<14} {'plan s':>7} {'cpu s':>7} {'solve s':>8} {'ratio':>6} {'cpu ratio':>9}"
-        "  stages"
+        + (f" {'before s':>8} {'cpu ratio':>9}" if compare else "")
+        + "  stages"
     )
     worst = {"none": 0.0, "allegro_right": 0.0}
     for source, scale in speed_objects(data):
@@ -113,9 +134,8 @@ def speed(data: str | None) -> None:
                 continue
             solve_scene = dataclasses.replace(scene, contacts=np.asarray(first.grasps[0].contacts.requested))
             handpose.solve(solve_scene)
-            wall, cpu = time.perf_counter(), time.process_time()
-            result = handpose.plan(scene)
-            wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+            before = _timed_plan(handpose, scene, False) if compare else None
+            result, wall, cpu = _timed_plan(handpose, scene, None)
             solves_wall, solves_cpu = [], []
             for _ in range(3):
                 w, c = time.perf_counter(), time.process_time()
@@ -125,10 +145,11 @@ def speed(data: str | None) -> None:
             s_wall, s_cpu = float(np.median(solves_wall)), float(np.median(solves_cpu))
             worst[hand] = max(worst[hand], cpu / s_cpu)
             st = result.stages
+            old = f" {before[1]:8.2f} {before[2] / s_cpu:9.1f}" if before is not None else ""
             print(
                 f"{label:<12} {hand:<14} {wall:7.2f} {cpu:7.2f} {s_wall:8.3f} {wall / s_wall:6.1f} "
-                f"{cpu / s_cpu:9.1f}  sampled {st['sampled']} feasible {st['feasible']} exact {st['exact']} "
-                f"reachable {st['reachable']}"
+                f"{cpu / s_cpu:9.1f}{old}  sampled {st['sampled']} feasible {st['feasible']} "
+                f"exact {st['exact']} reachable {st['reachable']}"
             )
     print(
         f"worst cpu ratios: without a hand {worst['none']:.1f}, with the hand {worst['allegro_right']:.1f} "
