@@ -34,7 +34,6 @@ per core by default, or an existing cluster (``--scheduler``).
 
 from __future__ import annotations
 
-import asyncio
 import atexit
 import csv
 import dataclasses
@@ -1043,6 +1042,8 @@ def _run_dask(
                 raise InputError(f"cannot reach the Dask scheduler at '{scheduler}': {err}") from err
         n_workers = len(client.scheduler_info().get("workers", {})) if cluster is None else cluster.n
         limit = IN_FLIGHT_PER_WORKER * max(1, n_workers or workers or 1)
+        import asyncio  # loaded with Dask: `import handpose` does not pay for it
+
         from dask.distributed import wait
 
         queue = iter(todo)
