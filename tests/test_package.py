@@ -43,7 +43,8 @@ def test_a_module_with_all_exports_every_public_function_and_class():
 def test_import_is_lazy():
     """`import handpose` loads neither trimesh, Pinocchio, scipy, meshcat, matplotlib nor asyncio."""
     code = (
-        "import sys, handpose; heavy = ['trimesh', 'pinocchio', 'scipy', 'meshcat', 'matplotlib', 'fcl', 'asyncio'];"
+        "import sys, handpose;"
+        "heavy = ['trimesh', 'pinocchio', 'scipy', 'meshcat', 'matplotlib', 'fcl', 'asyncio'];"
         "print([m for m in heavy if m in sys.modules])"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
