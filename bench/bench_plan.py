@@ -1,7 +1,8 @@
 """Benchmark grasp planning: speed per stage and quality against exhaustive and random search.
 
 Run: ``make bench`` or ``.venv/bin/python bench/bench_plan.py [--quick] [--no-exhaustive] [--hand
-NAME]``. On the shipped objects, with the pipeline's defaults (mu 0.5, S = 2, FN = Mg), it prints
+NAME]``. On the shipped objects, with the pipeline's defaults (mu 0.5, S = 1.75, FN = 0,
+pushes 0.3 Mg), it prints
 
 0. with ``--speed [PYBULLET_DATA]``: the plan against one solve of the same scene (the
    plan's top-1 contacts), with the Allegro hand and without, in one warm process (each
@@ -159,6 +160,9 @@ def speed(data: str | None) -> None:
 
 def main() -> None:
     """Run and print the figures."""
+    if "-h" in sys.argv or "--help" in sys.argv:
+        print(__doc__)
+        return
     warnings.simplefilter("ignore")
     if "--speed" in sys.argv:
         rest = sys.argv[sys.argv.index("--speed") + 1 :]
@@ -170,7 +174,13 @@ def main() -> None:
     quick = "--quick" in sys.argv
     exhaustive = "--no-exhaustive" not in sys.argv  # every screened candidate exact: minutes per object
     objects = SHIPPED[:2] if quick else SHIPPED
-    print(f"plans with the defaults (mu {MU}, S = 2, FN = Mg; 400 candidates, 1000 with the hand), 2 cores")
+    from handpose import inputs
+
+    defaults = (
+        f"S = {inputs.DEFAULT_MARGIN:g}, FN = {inputs.DEFAULT_MIN_NORMAL_WEIGHTS:g} Mg, "
+        f"pushes {inputs.DEFAULT_PUSH:g} Mg"
+    )
+    print(f"plans with the defaults (mu {MU}, {defaults}; 400 candidates, 1000 with the hand), 2 cores")
     head = f"{'object':<9} {'hand':<14} {'total':>7} {'screen':>12} {'exact':>11} {'realize':>11}"
     print(head + f"  {'top-1 V':>9} {'exhaustive':>10} {'random 10x':>10}")
     worst_exh, worst_rand = 0.0, 0.0
