@@ -497,3 +497,37 @@ def test_the_progress_bar_is_for_terminals_and_waits_a_second(monkeypatch):
     decoded = text.decode(errors="replace")
     assert "screen:" in decoded and "20/400" in decoded and "exact:" in decoded and "3/50" in decoded, decoded
     assert "10/400" not in decoded
+
+
+DECOMPOSING = re.compile(r"decomposing ring \(128 faces\) with CoACD: \d+ s, cutting: pass 1, \d of 1 parts")
+
+
+def test_a_decomposition_shows_a_live_line_on_a_terminal_and_none_when_cached(tmp_path, monkeypatch):
+    """Plan and check a fresh non-convex mesh: a live line on a terminal while CoACD runs.
+
+    It names the mesh, its faces, the seconds so far and CoACD's cutting pass; it is cleared
+    at the end. A cached rerun shows no line, a pipe never one, and the JSON has nothing extra.
+    """
+    import trimesh
+
+    ring = tmp_path / "ring.obj"
+    trimesh.creation.annulus(r_min=0.02, r_max=0.035, height=0.05, sections=16).export(ring)
+    monkeypatch.setenv("HANDPOSE_CACHE", str(tmp_path / "cache"))
+    args = ("plan", "--object", str(ring), "--check", "--top", "1")
+    code, stdout, terminal = run_on_terminal(*args)
+    assert code == 0 and "checked 1, held 1" in stdout, terminal
+    assert DECOMPOSING.search(terminal), terminal
+    assert "merging the pieces" in terminal and STAGE_BAR.search(terminal), terminal
+    code, again, terminal = run_on_terminal(*args)  # cached: no line
+    assert code == 0 and again == stdout and "decomposing" not in terminal, terminal
+    check = ("check", "--object", str(ring), "--mass", "0.2", "--mu", "0.5", "--json", "-")
+    check += ("--contacts=-0.035,0,0.01;0.03,0.018,0.015;0.03,-0.018,0.015",)
+    piped = run_cli(*check)  # a fresh cache through a pipe: no line
+    assert piped.returncode == 0 and piped.stderr == "", piped.stderr
+    monkeypatch.setenv("HANDPOSE_CACHE", str(tmp_path / "fresh"))
+    code, stdout, terminal = run_on_terminal(*check)
+    assert code == 0 and DECOMPOSING.search(terminal), terminal
+    doc, ref = json.loads(stdout), json.loads(piped.stdout)
+    assert doc.keys() == ref.keys() and doc["check"]["ok"], stdout
+    code, _, terminal = run_on_terminal(*check)
+    assert code == 0 and "decomposing" not in terminal, terminal

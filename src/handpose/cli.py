@@ -401,10 +401,15 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         _require_sim()
     sol = solve(_scene_from_args(args))
     if args.check and sol.realized:
-        if not sol.object.on_hull and sys.stderr.isatty() and not args.quiet:
-            sys.stderr.write("check   the object's convex pieces (once per mesh, then cached) ...\r")
-            sys.stderr.flush()
-        sol = check(sol)
+        from handpose.geometry.decomposition import reporting
+
+        bar = None if args.quiet else progress_bar(after=0.0)
+        try:  # a line while CoACD decomposes the object (not for a cached one)
+            with reporting(None if bar is None else decomposition_line(bar, sol.object.name)):
+                sol = check(sol)
+        finally:
+            if bar is not None:
+                bar.close()
     return _write_outputs(sol, args)
 
 
@@ -417,16 +422,21 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     _check_outputs(args)
     if args.check:
         _require_sim()
+    from handpose.geometry.decomposition import reporting
+
     progress = None if args.quiet else progress_bar(unit="")
+    scene = _scene_from_args(args)
+    line = None if progress is None else decomposition_line(progress, Path(str(scene.object)).stem)
     try:
-        result = plan(
-            _scene_from_args(args),
-            top=args.top,  # None: the plan's defaults (inputs.py), as the Python API
-            candidates=args.candidates,
-            seed=args.seed,
-            check=args.check,
-            progress=progress,
-        )
+        with reporting(line):  # the check's decomposition: a line in place of the bar
+            result = plan(
+                scene,
+                top=args.top,  # None: the plan's defaults (inputs.py), as the Python API
+                candidates=args.candidates,
+                seed=args.seed,
+                check=args.check,
+                progress=progress,
+            )
     finally:  # an error or Ctrl-C: its message is not written after a half-drawn bar
         if progress is not None:
             progress.close()
@@ -488,9 +498,10 @@ class ProgressBar:
         """The plan's callback: ``stage`` ``done`` of ``total``; stage ``"done"`` ends the bar."""
         import time
 
-        if stage == "done":
+        if stage == "done" or self.stage == _STATUS:  # a status line gives way to the next stage's bar
             self.close()
-            return
+            if stage == "done":
+                return
         if self.bar is None:
             if time.perf_counter() < self.shown_at:
                 return
@@ -529,11 +540,60 @@ class ProgressBar:
         else:
             self.bar.write(text, file=self.stream)
 
+    def status(self, text: str) -> None:
+        """A line of text in place of the bar, redrawn in place (a step with no count).
+
+        Drawn at once (not after the bar's delay); the next stage's count replaces it.
+        """
+        if self.stage != _STATUS:
+            self.close()
+            from tqdm import tqdm
+
+            self.bar = tqdm(
+                desc=text,
+                bar_format="{desc}",
+                file=self.stream,
+                leave=False,
+                dynamic_ncols=True,
+                mininterval=0.0,
+            )
+            self.stage = _STATUS
+        else:
+            self.bar.set_description_str(text)
+
     def close(self) -> None:
         """End the bar (cleared from the screen unless ``leave``)."""
-        bar, self.bar = self.bar, None
+        bar, self.bar, self.stage = self.bar, None, ""
         if bar is not None:
             bar.close()
+
+
+_STATUS = "\0status"  # ProgressBar.stage while it shows a line of text
+
+
+def decomposition_line(bar: ProgressBar, name: str) -> Any:
+    """The callback of :func:`handpose.geometry.decomposition.reporting`: a live line on ``bar``.
+
+    ``decomposing mug (864 faces) with CoACD: 12 s, cutting: pass 3, 4 of 8 parts begun``;
+    cleared when the decomposition ends.
+    """
+
+    def show(p: Any) -> None:
+        if p.step == "done":
+            bar.close()
+            return
+        text = f"decomposing {name} ({p.faces} faces) with CoACD: {p.seconds:.0f} s"
+        if p.step == "remeshing":
+            text += ", remeshing it first"
+        elif p.step == "cutting" and p.cut is not None:
+            text += f", cutting: pass {p.cut + 1}, {p.begun} of {p.parts} parts begun"
+            if p.triangles is not None and p.triangles != p.faces:
+                text += f" (remeshed: {p.triangles} faces)"
+        elif p.step == "merging":
+            text += ", merging the pieces"
+        bar.status(text)
+
+    return show
 
 
 def progress_bar(stream: Any = None, **options: Any) -> ProgressBar | None:

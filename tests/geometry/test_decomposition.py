@@ -130,9 +130,9 @@ def test_a_crashing_decomposition_is_retried_with_remeshing_then_refused(tmp_pat
     real = decomposition._isolated
     modes = []
 
-    def crash_without_remeshing(unit, faces, settings, mode):
+    def crash_without_remeshing(unit, faces, settings, mode, *progress):
         modes.append(mode)
-        return None if mode == "off" else real(unit, faces, settings, mode)
+        return None if mode == "off" else real(unit, faces, settings, mode, *progress)
 
     monkeypatch.setattr(decomposition, "_isolated", crash_without_remeshing)
     mesh = ring(12)
@@ -183,3 +183,55 @@ def test_stale_temporaries_are_swept_and_fresh_ones_kept(tmp_path, monkeypatch):
     mesh = ring(16)
     decompose(mesh.vertices, mesh.faces)
     assert not stale.exists() and fresh.exists()
+
+
+def test_a_running_decomposition_reports_coacds_passes_and_a_cached_one_nothing(tmp_path, monkeypatch):
+    """The progress callback: from "starting" through CoACD's cutting passes to "done"; silent when cached."""
+    monkeypatch.setenv(decomposition.CACHE_ENV, str(tmp_path))
+    mesh = ring(16)
+    seen = []
+    first = decompose(mesh.vertices, mesh.faces, progress=seen.append)
+    assert not first.cached and seen[0].step == "starting" and seen[-1].step == "done"
+    assert {p.faces for p in seen} == {len(mesh.faces)}
+    seconds = [p.seconds for p in seen]
+    assert seconds == sorted(seconds) and seconds[-1] <= first.seconds
+    cuts = [p.cut for p in seen if p.step == "cutting" and p.cut is not None]
+    assert cuts == sorted(cuts) and set(cuts) == set(range(max(cuts) + 1)), seen  # each pass reported
+    assert all(0 <= p.begun <= p.parts for p in seen if p.cut is not None and p.step == "cutting")
+    again = []
+    with decomposition.reporting(again.append):  # the context's callback, as the CLI sets it
+        assert decompose(mesh.vertices, mesh.faces).cached
+    assert again == []
+    other = ring(12)
+    with decomposition.reporting(again.append):
+        decompose(other.vertices, other.faces)
+    assert again and again[-1].step == "done"
+
+
+def test_coacds_log_lines_are_read_into_its_progress():
+    """CoACD 1.0.14's info lines: remeshing, its triangles, each pass, its parts begun, the merge."""
+    from handpose.geometry.decomposition import DecompositionProgress, read_log_line
+
+    log = """[2026-01-01 10:00:00.000] [CoACD] [info] threshold               0.05
+[2026-01-01 10:00:00.000] [CoACD] [info]  - Preprocess
+[2026-01-01 10:00:00.400] [CoACD] [info] # Triangles: 219320
+[2026-01-01 10:00:00.400] [CoACD] [info]  - Decomposition (MCTS)
+[2026-01-01 10:00:00.400] [CoACD] [info] iter 0 ---- waiting pool: 1
+[2026-01-01 10:00:00.401] [CoACD] [info] Processing [0.0%]
+[2026-01-01 10:00:30.000] [CoACD] [info] Processing [100.0%]
+[2026-01-01 10:00:30.000] [CoACD] [info] iter 1 ---- waiting pool: 32
+[2026-01-01 10:00:30.001] [CoACD] [info] Processing [50.0%]
+[2026-01-01 10:00:30.002] [CoACD] [info] Processing [0.0%]"""
+    status = DecompositionProgress(faces=864)
+    steps = []
+    for line in log.splitlines():
+        status = read_log_line(status, line)
+        steps.append((status.step, status.triangles, status.cut, status.parts, status.begun))
+    assert steps[0] == ("starting", None, None, None, None)
+    assert steps[1] == ("remeshing", None, None, None, None)
+    assert steps[2] == ("remeshing", 219320, None, None, None)
+    cutting = [step[2:] for step in steps[4:]]
+    assert cutting == [(0, 1, 0), (0, 1, 1), (0, 1, 1), (1, 32, 0), (1, 32, 4), (1, 32, 8)]
+    assert {step[:2] for step in steps[3:]} == {("cutting", 219320)}
+    merged = read_log_line(status, "[x] [CoACD] [info]  - Merge Convex Hulls")
+    assert merged.step == "merging" and read_log_line(merged, "garbage") == merged

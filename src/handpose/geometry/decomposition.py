@@ -11,6 +11,13 @@ concurrent batch worker sees the whole file or none.
 The cache lives in ``$HANDPOSE_CACHE`` if set, else the user's cache directory
 (``platformdirs.user_cache_dir("handpose")`` when platformdirs is installed, else
 ``$XDG_CACHE_HOME/handpose`` or ``~/.cache/handpose``), under ``decompositions/``.
+
+While CoACD runs, its child process forwards CoACD's log through a pipe, read as
+:class:`DecompositionProgress` (its step, its cutting pass, the parts that pass cuts and
+how many are done) and reported every ``PROGRESS_TICK`` seconds to a callback: the
+``progress`` argument of :func:`decompose`, else the one set by :func:`reporting` (how the
+CLI draws its live line without the planner or the check passing it on). A decomposition
+read from the cache reports nothing.
 """
 
 from __future__ import annotations
@@ -18,10 +25,14 @@ from __future__ import annotations
 import hashlib
 import io
 import os
+import re
 import time
 import warnings
 import zipfile
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +44,7 @@ from handpose.tolerances import tol
 
 CACHE_ENV = "HANDPOSE_CACHE"
 COACD_TIMEOUT = 900.0  # [s] a decomposition still running then is abandoned (CoACD can hang)
+PROGRESS_TICK = 0.25  # [s] between progress reports while CoACD runs
 
 
 @dataclass(frozen=True)
@@ -66,6 +78,84 @@ class DecompositionSettings:
 
 
 DEFAULT_SETTINGS = DecompositionSettings()
+
+
+@dataclass(frozen=True)
+class DecompositionProgress:
+    """Where a running decomposition is, read from CoACD's log.
+
+    CoACD cuts in passes: each pass cuts every part still more concave than the threshold
+    in two, until none is; how many passes a mesh needs is not known in advance.
+
+    Attributes:
+        faces: the mesh's triangles.
+        seconds: [s] since the decomposition started.
+        step: ``"starting"``, ``"remeshing"`` (CoACD's manifold pre-processing),
+            ``"cutting"`` (its tree search), ``"merging"`` (of the pieces) or ``"done"``
+            (the last report, also after a failure).
+        triangles: the triangles CoACD cuts (the remeshed mesh's after remeshing), or None
+            before it says.
+        cut: the cutting pass (0, 1, ...), or None before the first.
+        parts: the parts this pass cuts, or None.
+        begun: of those, how many it has begun (its threads log every tenth part as they
+            begin it, and the pass's end: counted from those lines, so in steps), or None.
+    """
+
+    faces: int
+    seconds: float = 0.0
+    step: str = "starting"
+    triangles: int | None = None
+    cut: int | None = None
+    parts: int | None = None
+    begun: int | None = None
+
+
+ProgressCallback = Callable[[DecompositionProgress], None]
+
+_REPORTER: ContextVar[ProgressCallback | None] = ContextVar("handpose_decomposition_progress", default=None)
+
+
+@contextmanager
+def reporting(progress: ProgressCallback | None) -> Iterator[None]:
+    """Report each decomposition computed in this context to ``progress`` (None: to nobody).
+
+    For callers that reach :func:`decompose` through code that does not pass a callback on
+    (the planner's check stage, :func:`handpose.pipeline.check`).
+    """
+    token = _REPORTER.set(progress)
+    try:
+        yield
+    finally:
+        _REPORTER.reset(token)
+
+
+_LOG_LINE = re.compile(
+    r"(?P<pre>- Preprocess$)|(?P<tri># Triangles: (?P<n>\d+))|(?P<mcts>- Decomposition)"
+    r"|(?P<iter>iter (?P<cut>\d+) -+ waiting pool: (?P<pool>\d+))"
+    r"|(?P<pct>Processing \[(?P<percent>[\d.]+)%\])|(?P<merge>- Merge)"
+)
+
+
+def read_log_line(status: DecompositionProgress, line: str) -> DecompositionProgress:
+    """The progress after one line of CoACD's log (its ``info`` level); unknown lines change nothing."""
+    m = _LOG_LINE.search(line.strip())
+    if m is None:
+        return status
+    if m["pre"]:
+        return replace(status, step="remeshing")
+    if m["tri"]:
+        return replace(status, triangles=int(m["n"]))
+    if m["mcts"]:
+        return replace(status, step="cutting")
+    if m["iter"]:
+        return replace(status, step="cutting", cut=int(m["cut"]), parts=int(m["pool"]), begun=0)
+    if m["pct"] and status.parts is not None:  # CoACD logs part p when p % (parts // 10 + 1) == 0
+        parts, begun = status.parts, status.begun or 0
+        begun = parts if float(m["percent"]) >= 100.0 else min(parts, begun + parts // 10 + 1)
+        return replace(status, begun=begun)
+    if m["merge"]:
+        return replace(status, step="merging", begun=None)
+    return status
 
 
 @dataclass(frozen=True)
@@ -119,7 +209,10 @@ def _key(unit_vertices: np.ndarray, faces: np.ndarray, settings: DecompositionSe
 
 
 def decompose(
-    vertices: np.ndarray, faces: np.ndarray, settings: DecompositionSettings | None = None
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    settings: DecompositionSettings | None = None,
+    progress: ProgressCallback | None = None,
 ) -> Decomposition:
     """The convex pieces of a mesh, from the cache or computed (then cached).
 
@@ -128,6 +221,9 @@ def decompose(
         faces: (f, 3) its triangles.
         settings: CoACD's parameters (default: the module's ``DEFAULT_SETTINGS``, read at
             call time).
+        progress: called with a :class:`DecompositionProgress` every ``PROGRESS_TICK``
+            seconds while CoACD runs, and once with step ``"done"`` after it (default: the
+            callback of the enclosing :func:`reporting`, if any); never for a cached mesh.
 
     Returns:
         The pieces, in the mesh's frame and units.
@@ -154,9 +250,15 @@ def decompose(
     pieces = _read(path)
     cached = pieces is not None
     if pieces is None:
-        parts = _isolated(unit, faces, settings, mode)
-        if parts is None and mode == "off":  # CoACD crashed on the mesh as given: remesh it first
-            parts = _isolated(unit, faces, settings, "on")
+        report = _REPORTER.get() if progress is None else progress
+        status = DecompositionProgress(faces=len(faces))
+        try:
+            parts = _isolated(unit, faces, settings, mode, report, status, t0)
+            if parts is None and mode == "off":  # CoACD crashed on the mesh as given: remesh it first
+                parts = _isolated(unit, faces, settings, "on", report, status, t0)
+        finally:  # also on Ctrl-C: the caller's line is cleared
+            if report is not None:
+                report(replace(status, seconds=time.perf_counter() - t0, step="done"))
         if parts is None:
             raise InputError(
                 "the convex decomposition (CoACD) of the mesh failed; simulate its convex hull with "
@@ -171,12 +273,12 @@ def decompose(
 
 
 def _run_coacd(
-    unit: np.ndarray, faces: np.ndarray, settings: DecompositionSettings, mode: str
+    unit: np.ndarray, faces: np.ndarray, settings: DecompositionSettings, mode: str, log: str = "error"
 ) -> list[np.ndarray]:
-    """CoACD's pieces' vertices (unit coordinates)."""
+    """CoACD's pieces' vertices (unit coordinates); its log (at level ``log``) goes to stdout."""
     coacd = _coacd()
     if hasattr(coacd, "set_log_level"):
-        coacd.set_log_level("error")
+        coacd.set_log_level(log)
     parts = coacd.run_coacd(
         coacd.Mesh(unit, faces),
         threshold=settings.threshold,
@@ -197,18 +299,26 @@ from handpose.geometry.decomposition import DecompositionSettings, _run_coacd
 with np.load(sys.argv[1]) as data:
     unit, faces = data["unit"], data["faces"]
 settings = DecompositionSettings(**json.loads(sys.argv[3]))
-parts = _run_coacd(unit, faces, settings, sys.argv[4])
+parts = _run_coacd(unit, faces, settings, sys.argv[4], sys.argv[5])
 np.savez(sys.argv[2], *parts)
 """
 
 
 def _isolated(
-    unit: np.ndarray, faces: np.ndarray, settings: DecompositionSettings, mode: str
+    unit: np.ndarray,
+    faces: np.ndarray,
+    settings: DecompositionSettings,
+    mode: str,
+    report: ProgressCallback | None = None,
+    status: DecompositionProgress | None = None,
+    started: float | None = None,
 ) -> list[np.ndarray] | None:
     """CoACD run in a child Python process (it can crash on some meshes), or None when it failed.
 
     A plain subprocess, not multiprocessing: it neither re-imports the caller's main module
-    nor needs a non-daemonic parent (Dask's workers are daemonic).
+    nor needs a non-daemonic parent (Dask's workers are daemonic). With ``report``, CoACD
+    logs at its ``info`` level to the child's stdout, a pipe read here line by line into
+    ``status``, reported every ``PROGRESS_TICK`` seconds (elapsed from ``started``).
     """
     import dataclasses
     import json
@@ -218,27 +328,77 @@ def _isolated(
 
     from handpose._isolate import die_with_parent
 
+    started = time.perf_counter() if started is None else started
+    status = DecompositionProgress(faces=len(faces)) if status is None else status
     with tempfile.TemporaryDirectory(prefix="handpose-coacd-") as folder:
         given, taken = Path(folder) / "mesh.npz", Path(folder) / "pieces.npz"
         np.savez(given, unit=unit, faces=faces)
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
         options = json.dumps(dataclasses.asdict(settings))
-        args = [sys.executable, "-c", _CHILD, str(given), str(taken), options, mode]
-        try:  # the child dies with this process, and is killed past the timeout
-            done = subprocess.run(
-                args,
-                env=env,
-                capture_output=True,
-                check=False,
-                timeout=COACD_TIMEOUT,
-                preexec_fn=die_with_parent,
-            )
-        except subprocess.TimeoutExpired:
-            return None
-        if done.returncode != 0 or not taken.is_file():
+        log = "error" if report is None else "info"
+        args = [sys.executable, "-c", _CHILD, str(given), str(taken), options, mode, log]
+        child = subprocess.Popen(  # it dies with this process, and is killed past the timeout
+            args,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            preexec_fn=die_with_parent,
+        )
+        try:
+            ended = _follow(child, time.perf_counter() + COACD_TIMEOUT, report, status, started)
+        finally:
+            if child.poll() is None:  # the timeout, or an interrupt: no orphan left computing
+                child.kill()
+            child.wait()
+            if child.stdout is not None:
+                child.stdout.close()
+        if not ended or child.returncode != 0 or not taken.is_file():
             return None
         with np.load(taken) as data:
             return [np.asarray(data[f"arr_{i}"], dtype=float) for i in range(len(data.files))]
+
+
+def _follow(
+    child: Any,
+    deadline: float,
+    report: ProgressCallback | None,
+    status: DecompositionProgress,
+    started: float,
+) -> bool:
+    """Read the child's log until it closes its stdout (True) or the deadline passes (False).
+
+    Reports every ``PROGRESS_TICK`` seconds, and at once at each new step or cutting pass.
+    """
+    import select
+    import subprocess
+
+    fd = child.stdout.fileno()
+    pending, last, shown = b"", -float("inf"), ("", -1)
+    while True:
+        now = time.perf_counter()
+        if now > deadline:
+            return False
+        if report is not None and now - last >= PROGRESS_TICK:
+            report(replace(status, seconds=now - started))
+            last = now
+        ready, _, _ = select.select([fd], [], [], min(PROGRESS_TICK, max(deadline - now, 0.0)))
+        if not ready:
+            continue
+        chunk = os.read(fd, 1 << 16)
+        if not chunk:  # the child has ended (or closed its stdout): wait for it, within the deadline
+            try:
+                child.wait(timeout=max(deadline - time.perf_counter(), 0.0))
+            except subprocess.TimeoutExpired:
+                return False
+            return True
+        *lines, pending = (pending + chunk).split(b"\n")
+        for line in lines:
+            status = read_log_line(status, line.decode(errors="replace"))
+            step = (status.step, -1 if status.cut is None else status.cut)
+            if report is not None and step != shown:  # each new step or pass, at once
+                report(replace(status, seconds=time.perf_counter() - started))
+                last, shown = time.perf_counter(), step
 
 
 def convex_piece(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
