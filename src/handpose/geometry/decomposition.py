@@ -14,10 +14,10 @@ The cache lives in ``$HANDPOSE_CACHE`` if set, else the user's cache directory
 
 While CoACD runs, its child process forwards CoACD's log through a pipe, read as
 :class:`DecompositionProgress` (its step, its cutting pass, the parts that pass cuts and
-how many are done) and reported every ``PROGRESS_TICK`` seconds to a callback: the
-``progress`` argument of :func:`decompose`, else the one set by :func:`reporting` (how the
-CLI draws its live line without the planner or the check passing it on). A decomposition
-read from the cache reports nothing.
+how many it has begun) and reported every ``PROGRESS_TICK`` seconds (and at each new pass)
+to a callback: the ``progress`` argument of :func:`decompose`, else the one set by
+:func:`reporting` (how the CLI draws its live line without the planner or the check passing
+it on). A decomposition read from the cache reports nothing.
 """
 
 from __future__ import annotations
