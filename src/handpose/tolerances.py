@@ -149,6 +149,9 @@ class Tolerances:
             the run, may use for it to stop early as held.
         sim_settle_torque: margin below the torque limit, as a share of it, that the largest
             torque a still case asked for must keep for it to stop early as held.
+        sim_tip_room: [m] how far a convex piece of a simulated decomposition may reach into
+            a fingertip's sphere at its planned contact (or past the contact's tangent plane)
+            before the check cuts the fingertip's room out of it.
     """
 
     contact_distance: float = 0.10
@@ -221,6 +224,7 @@ class Tolerances:
     sim_unit_normal: float = 1e-6
     sim_settle: float = 0.5
     sim_settle_torque: float = 0.05
+    sim_tip_room: float = 1e-5
 
 
 tol = Tolerances()

@@ -118,8 +118,27 @@ def test_the_pieces_of_a_closed_mesh_lie_on_its_surface(tmp_path, monkeypatch):
     assert np.median(depth) < 1e-6 * 0.07
 
 
+def test_a_crash_at_one_seed_is_retried_at_the_next_without_remeshing(tmp_path, monkeypatch):
+    """CoACD crashing on a closed mesh at seed 0 (two of pybullet's random objects) runs at seed 1.
+
+    Not remeshed, so the pieces stay on the surface (remeshed they stood ~1 % proud).
+    """
+    monkeypatch.setenv(decomposition.CACHE_ENV, str(tmp_path))
+    real = decomposition._isolated
+    runs = []
+
+    def crash_at_seed_0(unit, faces, settings, mode):
+        runs.append((mode, settings.seed))
+        return None if settings.seed == 0 else real(unit, faces, settings, mode)
+
+    monkeypatch.setattr(decomposition, "_isolated", crash_at_seed_0)
+    mesh = ring(12)
+    assert len(decompose(mesh.vertices, mesh.faces).pieces) >= 3
+    assert runs == [("off", 0), ("off", 1)]
+
+
 def test_a_crashing_decomposition_is_retried_with_remeshing_then_refused(tmp_path, monkeypatch):
-    """A CoACD crash without remeshing is retried with it; a second one is a clear InputError.
+    """A CoACD crash without remeshing at every seed tried is retried with it; then a clear InputError.
 
     CoACD runs in a child process: two crashes are an InputError that names --surface hull
     (never a dead process).
@@ -136,7 +155,8 @@ def test_a_crashing_decomposition_is_retried_with_remeshing_then_refused(tmp_pat
 
     monkeypatch.setattr(decomposition, "_isolated", crash_without_remeshing)
     mesh = ring(12)
-    assert len(decompose(mesh.vertices, mesh.faces).pieces) >= 3 and modes == ["off", "on"]
+    tries = decomposition.SEED_TRIES
+    assert len(decompose(mesh.vertices, mesh.faces).pieces) >= 3 and modes == ["off"] * tries + ["on"]
     monkeypatch.setattr(decomposition, "_isolated", lambda *args: None)
     with pytest.raises(InputError, match="--surface hull"):
         decompose(mesh.vertices * 1.1 + 0.01, mesh.faces)  # another mesh: not cached

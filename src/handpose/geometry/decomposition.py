@@ -33,6 +33,7 @@ from handpose.tolerances import tol
 
 CACHE_ENV = "HANDPOSE_CACHE"
 COACD_TIMEOUT = 900.0  # [s] a decomposition still running then is abandoned (CoACD can hang)
+SEED_TRIES = 3  # seeds a crashing CoACD is run with before remeshing (or giving up)
 
 
 @dataclass(frozen=True)
@@ -150,13 +151,15 @@ def decompose(
     if mode == "auto":
         mesh = trimesh.Trimesh(unit, faces, process=False)
         mode = "off" if mesh.is_watertight and mesh.is_winding_consistent else "on"
-    path = cache_dir() / "decompositions" / f"{_key(unit, faces, settings, version + mode)}.npz"
+    # a closed mesh's entry of before the seed retries may hold remeshed pieces: not reused
+    tag = version + mode + ("" if mode == "on" else " seeds")
+    path = cache_dir() / "decompositions" / f"{_key(unit, faces, settings, tag)}.npz"
     pieces = _read(path)
     cached = pieces is not None
     if pieces is None:
-        parts = _isolated(unit, faces, settings, mode)
+        parts = _retried(unit, faces, settings, mode)
         if parts is None and mode == "off":  # CoACD crashed on the mesh as given: remesh it first
-            parts = _isolated(unit, faces, settings, "on")
+            parts = _retried(unit, faces, settings, "on")
         if parts is None:
             raise InputError(
                 "the convex decomposition (CoACD) of the mesh failed; simulate its convex hull with "
@@ -168,6 +171,26 @@ def decompose(
         _store(path, pieces)
     placed = tuple((readonly_copy(v * extent + centre), readonly_copy(f)) for v, f in pieces)
     return Decomposition(placed, time.perf_counter() - t0, cached, path)
+
+
+def _retried(
+    unit: np.ndarray, faces: np.ndarray, settings: DecompositionSettings, mode: str
+) -> list[np.ndarray] | None:
+    """CoACD's pieces, its seed moved on after a crash (up to ``SEED_TRIES`` seeds), or None.
+
+    CoACD crashes on some meshes at some seeds only (two of pybullet's random objects at
+    seed 0, not at seed 1): retrying keeps a closed mesh's pieces on its surface, where
+    remeshing, the last resort, makes them stand ~1 % of the size proud of it. A run
+    abandoned at ``COACD_TIMEOUT`` is not retried.
+    """
+    import dataclasses
+
+    for seed in range(settings.seed, settings.seed + SEED_TRIES):
+        start = time.perf_counter()
+        parts = _isolated(unit, faces, dataclasses.replace(settings, seed=seed), mode)
+        if parts is not None or time.perf_counter() - start >= COACD_TIMEOUT:
+            return parts
+    return None
 
 
 def _run_coacd(

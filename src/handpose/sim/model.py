@@ -35,6 +35,7 @@ import numpy as np
 from handpose.exceptions import InputError
 from handpose.sim.engine import mujoco_module as _mujoco
 from handpose.sim.grasp import SimGrasp, SimHand, SimSettings, check_input
+from handpose.tolerances import tol
 
 OBJECT_BIT, HAND_BIT = 1, 2  # contype/conaffinity bits: the hand collides with the object only
 
@@ -81,10 +82,118 @@ def _hand_spec(hand: SimHand) -> Any:
     return spec
 
 
+def _clip(points: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
+    """Points whose hull is the hull of ``points`` cut to ``a . x <= b`` (empty if nothing is left)."""
+    s = points @ a - b
+    keep = s <= 0
+    if keep.all() or not keep.any():
+        return points if keep.all() else points[:0]
+    inside, outside, si, so = points[keep], points[~keep], s[keep], s[~keep]
+    t = si[:, None] / (si[:, None] - so[None, :])  # where each inside-outside segment crosses
+    cross = inside[:, None, :] + t[..., None] * (outside[None, :, :] - inside[:, None, :])
+    return np.vstack([inside, cross.reshape(-1, 3)])
+
+
+def _convex(points: np.ndarray, min_volume: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(vertices, outward-wound faces) of the hull of points, or None when its volume is below min_volume."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(points)
+    except (QhullError, ValueError):  # flat or too few points: no volume
+        return None
+    if hull.volume <= min_volume:
+        return None
+    used = np.unique(hull.simplices)
+    vertices = points[used]
+    faces = np.searchsorted(used, hull.simplices)
+    tri = vertices[faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    inward = np.einsum("ij,ij->i", normal, tri[:, 0] - vertices.mean(axis=0)) < 0
+    faces[inward] = faces[inward][:, ::-1]
+    return vertices, faces.astype(np.int64)
+
+
+def _meets(vertices: np.ndarray, A: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the hull of vertices meets the polytope ``A x <= b`` (a linear program)."""
+    from scipy.optimize import linprog
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        eq = ConvexHull(vertices).equations
+    except (QhullError, ValueError):
+        return False
+    A_ub = np.vstack([eq[:, :3], A])
+    b_ub = np.concatenate([-eq[:, 3], b])
+    done = linprog(np.zeros(3), A_ub=A_ub, b_ub=b_ub, bounds=[(None, None)] * 3, method="highs")
+    return bool(done.status == 0)
+
+
+def tip_room(
+    pieces: tuple[tuple[np.ndarray, np.ndarray], ...],
+    points: np.ndarray,
+    normals: np.ndarray,
+    radius: float,
+    min_volume: float,
+) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """The convex pieces with each fingertip's room cut out of them, at its planned contact.
+
+    A decomposition's pieces lie on the mesh where it is locally convex, but a piece spans
+    any concavity shallower than CoACD's threshold, and remeshed pieces (an open mesh, or a
+    closed one CoACD crashed on) stand ~1 % of the size proud of the surface: there a
+    planned contact lies inside a piece, and the simulated fingertip would start pressed
+    into it, touching elsewhere with another normal. For each contact p (outward normal n),
+    every piece reaching more than ``tol.sim_tip_room`` into the box that bounds the
+    fingertip sphere resting on p, ``|t . (x - p)| <= r`` along both tangents t and
+    ``0 <= n . (x - p) <= 2 r``, is replaced by its parts outside that box (up to six
+    convex pieces; they overlap, which is harmless: the body's mass properties are set
+    explicitly). The pads then touch the shape at the planned points along the planned
+    normals; elsewhere the pieces are unchanged (the planner's tip fit keeps the real
+    surface out of the sphere, so what is cut is what stood above the surface).
+
+    Args:
+        pieces: convex pieces (vertices (v, 3), faces (f, 3)), the mesh's frame [m].
+        points: (n, 3) contact points, the mesh's frame [m].
+        normals: (n, 3) their outward unit normals, the mesh's frame.
+        radius: the fingertip sphere's radius [m].
+        min_volume: parts of smaller volume are dropped (slivers MuJoCo cannot weigh) [m^3].
+
+    Returns:
+        The pieces, the uncut ones as given.
+    """
+    out = [(np.asarray(v, dtype=float), np.asarray(f, dtype=np.int64)) for v, f in pieces]
+    eps, r = tol.sim_tip_room, float(radius)
+    for p, n in zip(np.asarray(points, dtype=float), np.asarray(normals, dtype=float)):
+        t1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        t1 /= np.linalg.norm(t1)
+        t2 = np.cross(n, t1)
+        A = np.array([t1, -t1, t2, -t2, n, -n])  # the box: A x <= b
+        b = A @ p + np.array([r, r, r, r, 2.0 * r, 0.0])
+        cut = []
+        for vertices, faces in out:
+            if not _meets(vertices, A, b - eps):  # reaches less than eps into the box
+                cut.append((vertices, faces))
+                continue
+            for a, c in zip(A, b):  # the part beyond each of the box's faces
+                part = _convex(_clip(vertices, -a, -c), min_volume)
+                if part is not None:
+                    cut.append(part)
+        out = cut or out
+    return tuple(out)
+
+
 def _add_object(spec: Any, sim: SimGrasp, s: SimSettings) -> None:
     mujoco = _mujoco()
     T = np.asarray(sim.object_pose, dtype=float)
-    shapes = [(sim.hull_vertices, sim.hull_faces)] if sim.pieces is None else list(sim.pieces)
+    if sim.pieces is None:
+        shapes = [(sim.hull_vertices, sim.hull_faces)]
+    else:  # the fingertips' room cut out of the pieces (contacts and normals in the mesh frame)
+        R, t = T[:3, :3], T[:3, 3]
+        hull = np.asarray(sim.hull_vertices, dtype=float)
+        size = float(np.ptp(hull, axis=0).max())
+        points = (np.asarray(sim.contacts, dtype=float) - t) @ R
+        normals = np.asarray(sim.normals, dtype=float) @ R
+        shapes = list(tip_room(sim.pieces, points, normals, sim.tip_radius, tol.piece_volume * size**3))
     for k, (vertices, faces) in enumerate(shapes):
         spec.add_mesh(
             name="object_hull" if k == 0 else f"object_piece{k}",
