@@ -105,7 +105,8 @@ class SimGrasp:
         tip_radius: fingertip sphere radius [m].
         hand: the hand, or None for point fingers.
         pieces: convex pieces (vertices (v, 3) [m, mesh frame], faces (f, 3)) simulated in
-            place of the hull, or None to simulate the hull.
+            place of the hull (each fingertip's room cut out of them at its contact:
+            :func:`handpose.sim.model.tip_room`), or None to simulate the hull.
     """
 
     hull_vertices: np.ndarray

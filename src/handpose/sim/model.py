@@ -4,7 +4,9 @@ Scene (world frame: gravity along -Z, the object's COM at the origin):
 
 - the object: a free body, its convex hull as the collision geom, or the convex pieces of
   its decomposition (a non-convex object on its real surface, :mod:`handpose.geometry.decomposition`),
-  one geom each; explicit mass, COM and inertia (the object's own, not the pieces');
+  one geom each, each fingertip's room cut out of them at its planned contact
+  (:func:`tip_room`); explicit mass, COM and inertia (the object's own; the pieces weigh
+  nothing, so their overlaps do not count twice);
 - with a hand: the URDF read by :class:`mujoco.MjSpec` with its visual meshes and tip links
   kept, the palm fixed at the base pose; the link meshes (MuJoCo collides their convex
   hulls) touch the object, the URDF's collision boxes are dropped (the last links' boxes are
