@@ -27,6 +27,7 @@ import pytest
 
 import handpose
 from handpose.cli import build_parser
+from handpose.exceptions import HandposeWarning
 from handpose.io.scene import load_scene
 from tests.conftest import ROOT, run_cli
 
@@ -382,7 +383,8 @@ def _named(text: str, key: str) -> bool:
 def test_json_page_names_every_field(tmp_path):
     """docs/json.md names every field of a checked hand solve's document and of a plan's."""
     text = (DOCS / "json.md").read_text()
-    sol = handpose.check(handpose.solve(handpose.Scene(object="box", hand="allegro_right", mu=0.5)))
+    with pytest.warns(HandposeWarning, match="min_norm"):  # the box's stiffness search finds no posture
+        sol = handpose.check(handpose.solve(handpose.Scene(object="box", hand="allegro_right", mu=0.5)))
     doc = sol.to_dict()
     fields = {
         "": doc,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 
 import pytest
 
@@ -77,7 +78,10 @@ def test_solve_gives_the_clis_answer(hand):
         scene = Scene(object="box", mu=0.5, hand=hand)
     r = run_cli(*args)
     assert r.returncode in (0, 3), r.stderr
-    assert _numbers(r.stdout) == _numbers(to_json(handpose.solve(scene)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the box in the hand: the min_norm fallback (the CLI prints it)
+        sol = handpose.solve(scene)
+    assert _numbers(r.stdout) == _numbers(to_json(sol))
 
 
 @pytest.mark.parametrize(
@@ -165,3 +169,4 @@ def test_the_cli_help_states_the_rules_modules_defaults(monkeypatch, capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "(default 7)" in text and "1234 with a hand" in text and "default 2.5" in text
     assert "default 0.45" in text
+

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from handpose.exceptions import ContactError, InputError, UnknownName
+from handpose.exceptions import ContactError, HandposeWarning, InputError, UnknownName
 from handpose.geometry.objects import load_object
 from handpose.inputs import DEFAULT_MARGIN, margins
 from handpose.io.scene import Scene
@@ -106,3 +106,16 @@ def test_simulation_input_refuses_what_holds_nothing(egg):
     assert not sol.posture.feasible
     with pytest.raises(InputError, match="nothing to check"):
         simulation_input(sol)
+
+
+def test_a_stiffness_search_that_finds_nothing_warns_and_reports_min_norm():
+    """The shipped box in the hand at S 2: no stiffness posture within the torque limits under pushes.
+
+    The min_norm posture is kept: a HandposeWarning says why, and the JSON's response names it.
+    """
+    scene = Scene(object="box", hand="allegro_right", mu=0.5, margin=2.0)
+    with pytest.warns(HandposeWarning, match="stiffness response .* found no posture .* min_norm"):
+        sol = solve(scene)
+    assert planning_response(scene) == "stiffness"
+    assert sol.posture.friction.response == "min_norm"
+    assert sol.to_dict()["posture"]["response"] == "min_norm"

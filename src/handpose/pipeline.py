@@ -136,13 +136,18 @@ def solve_object(obj: RigidObject, scene: Scene, timings: dict[str, float] | Non
     """Run the pipeline from a loaded object (the scene's object fields are not read again).
 
     :func:`solve_contacts` (contacts, grasp, posture), then :func:`add_hand` (hand, torques).
+    A HandposeWarning says when the stiffness response found no posture with the hand and
+    the min_norm one was kept (``posture.friction.response`` names it).
 
     Args:
         obj: the object.
         scene: the rest of the request (contacts, posture, gravity, hand, friction).
         timings: seconds already spent (e.g. ``load``), extended here.
     """
-    return add_hand(solve_contacts(obj, scene, timings))
+    sol, fallback = _add_hand(solve_contacts(obj, scene, timings))
+    if fallback is not None:
+        warnings.warn(fallback, HandposeWarning, stacklevel=3)
+    return sol
 
 
 def solve_contacts(obj: RigidObject, scene: Scene, timings: dict[str, float] | None = None) -> Solution:
@@ -185,11 +190,17 @@ def add_hand(sol: Solution) -> Solution:
     """The solution with the scene's hand on it: IK, joint torques, the torque-limited posture.
 
     Without a hand (or a feasible posture) the solution is returned as it is.
-    :func:`solve_object` is ``add_hand(solve_contacts(...))``.
+    :func:`solve_object` is ``add_hand(solve_contacts(...))`` (and warns of a fallback to
+    the min_norm response, see :func:`_hold`).
     """
+    return _add_hand(sol)[0]
+
+
+def _add_hand(sol: Solution) -> tuple[Solution, str | None]:
+    """:func:`add_hand`, and why the stiffness response was given up for min_norm (or None)."""
     hand_spec = check_hand(sol.scene.hand)
     if hand_spec is None or not sol.posture.feasible or sol.hand is not None:
-        return sol
+        return sol, None
     from handpose.hand.ik import solve_hand
     from handpose.hand.model import load_hand
 
@@ -198,11 +209,12 @@ def add_hand(sol: Solution) -> Solution:
     t = time.perf_counter()
     hand = solve_hand(load_hand(hand_spec), sol.object, sol.contacts, _array(posture.object_pose))
     timings["hand"] = time.perf_counter() - t
+    fallback = None
     if hand.ok:
         t = time.perf_counter()
-        posture, hand = _hold(posture, hand, sol.scene, check_gravity(sol.scene.gravity))
+        posture, hand, fallback = _hold(posture, hand, sol.scene, check_gravity(sol.scene.gravity))
         timings["torques"] = time.perf_counter() - t
-    return dataclasses.replace(sol, posture=posture, hand=hand, timings=timings)
+    return dataclasses.replace(sol, posture=posture, hand=hand, timings=timings), fallback
 
 
 _BUG = "this is a bug in handpose, please report it with the input"
@@ -226,7 +238,7 @@ def _friction(posture: PostureResult) -> FrictionDetails:
     return posture.friction
 
 
-def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[PostureResult, Any]:
+def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[PostureResult, Any, str | None]:
     """The joint torques holding the planned forces; the posture again with the hand's torques and stiffness.
 
     Stages: the friction optimum (no torque limits, the minimum-norm response to pushes)
@@ -236,7 +248,9 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
     the response to the pushes and the torque limits as constraints in every state, the
     hand kept rigid with the object (its configuration relative to the object does not
     depend on the posture: the wrist is free), and the hand is turned with the object to
-    the new posture. When that search finds nothing, the first posture is kept and judged.
+    the new posture. When that search finds nothing, the first posture (its response
+    ``min_norm``) is kept and judged; the third value then says why, when the stiffness
+    response was asked for (None otherwise).
     """
     from handpose.friction.result import friction_result
     from handpose.hand.torques import torque_map
@@ -246,6 +260,7 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
     tm = torque_map(hand, grasp.contacts)
     tau = tm.torques(_array(posture.push_direction), g, _array(posture.forces))
     fr = posture.friction
+    fallback = None
     over = _over_limits(posture, tm, g) if posture.feasible else False
     if fr is not None and posture.mode == "optimal" and posture.feasible:
         stiff = fr.push > 0 and planning_response(scene) == "stiffness"
@@ -265,6 +280,12 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
                 posture, hand = better, hand.moved(better.object_pose)
                 tm = torque_map(hand, _grasp_of(posture).contacts)
                 tau = tm.torques(_array(posture.push_direction), g, _array(posture.forces))
+            elif stiff:
+                why = better.friction.reason if better.friction is not None else None
+                fallback = (
+                    f"the stiffness response to the pushes found no posture ({why or 'none holds'}); "
+                    "the posture planned with the min_norm response is kept and judged"
+                )
     if posture.friction is not None and posture.feasible:
         posture = _with_hand_capacity(posture, tm, g)
     hand = hand.with_torques(dict(zip(tm.joints, tau.tolist())), tol.torque_slack)
@@ -279,7 +300,7 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
             f"over its {limit:.3g} N m limit: the grasp needs more force than "
             "the hand can deliver",
         )
-    return posture, hand
+    return posture, hand, fallback
 
 
 def _grasp_of(posture: PostureResult) -> Grasp:

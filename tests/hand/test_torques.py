@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from handpose.exceptions import HandposeWarning
 from handpose.hand.torques import torque_map
 from handpose.io.scene import Scene
 from handpose.pipeline import solve
@@ -15,8 +16,9 @@ G = 9.81
 
 @pytest.fixture(scope="module")
 def held_box():
-    """The box held by the Allegro hand with friction forces."""
-    sol = solve(Scene(object="box", hand="allegro_right", mu=0.5))
+    """The box held by the Allegro hand with friction forces (min_norm: no stiffness posture holds)."""
+    with pytest.warns(HandposeWarning, match="min_norm response is kept"):
+        sol = solve(Scene(object="box", hand="allegro_right", mu=0.5))
     assert sol.hand.ok
     return sol
 
@@ -155,7 +157,9 @@ def test_a_grasp_over_the_limits_exits_3_with_the_reason(tmp_path):
         str(out),
     )
     assert r.returncode == 3, r.stderr
-    assert "over its 0.7 N m limit" in r.stderr and r.stderr.count("\n") == 1
+    warning, error = r.stderr.splitlines()  # the stiffness response gave up first: one line says so
+    assert warning.startswith("warning: the stiffness response") and "min_norm" in warning
+    assert "over its 0.7 N m limit" in error
     import json
 
     hand = json.loads(out.read_text())["hand"]
