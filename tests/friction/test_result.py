@@ -262,7 +262,9 @@ def test_a_grasp_over_a_torque_limit_under_a_push_is_not_planned():
     from handpose.io.scene import Scene
     from handpose.pipeline import _disturbed_model, solve
 
-    over = solve(Scene(object="box", mu=0.5, hand="allegro_right", margin=2.0, push=P))
+    with pytest.warns(HandposeWarning, match="min_norm response is kept"):  # no stiffness posture either
+        over = solve(Scene(object="box", mu=0.5, hand="allegro_right", margin=2.0, push=P))
+    assert over.posture.friction.response == "min_norm"
     assert not over.realized and not over.hand.torque_ok
     assert "under a push of 0.3 M g" in over.reason
     fine = solve(Scene(object="box", mu=0.5, hand="allegro_right", margin=1.5, push=P))
