@@ -1,12 +1,14 @@
 """Choose the friction safety factor S by measurement: the least forces that hold pushes, simulated.
 
-Run: ``.venv/bin/python bench/bench_least_force.py [--margins 1.25,1.5,1.75,2] [--plans]``.
+Run: ``.venv/bin/python bench/bench_least_force.py [--margins 1.25,1.5,1.75,2] [--floors 0,0.2] [--plans]``.
 For the shipped objects (mu 0.5) it solves each grasp with the default model (pushes of
-P = 0.3 M g along the six world axes, no fixed squeeze) at each S of the grid, and with
+P = 0.3 M g along the six world axes, no fixed squeeze) at each (S, push floor delta) of the
+grid (delta: every contact keeps f_n >= delta M g / n under each push), and with
 the previous default (S = 2, a squeeze FN = M g per finger, no pushes), and runs
 ``handpose.check`` (MuJoCo) in the Allegro hand and with three point fingers:
 
-1. V = sum |f|^2 of the plan and V / the previous default's;
+1. V = sum |f|^2 of the plan and V / the previous default's, and the model's least normal
+   force under the pushes in shares of M g / n (``fn push``; the floor binds where it is delta);
 2. cases holding of the check's nine (nominal, mu -20 %, mass +20 %, 0.3 M g pushes);
 3. cases holding of 12 harder ones (0.45 M g pushes on the axes, 0.3 M g on the four
    horizontal diagonals, mu -30 %, mass +40 %): the reserve;
@@ -17,7 +19,8 @@ the previous default (S = 2, a squeeze FN = M g per finger, no pushes), and runs
    the minimum-norm one and the stiffness-weighted one, in the hand at the default S.
 
 The default S is the smallest of the grid with which every shipped grasp (hand and points)
-and every top-5 planned one holds 9/9.
+and every top-5 planned one holds 9/9. A grasp whose forces a floor leaves unchanged (it
+does not bind) is not simulated again: its verdicts are the delta = 0 ones (marked ``=``).
 """
 
 from __future__ import annotations
@@ -64,64 +67,147 @@ def _text(held: int | None, total: int) -> str:
     return "  n/a" if held is None else f"{held:>2}/{total}"
 
 
-def settings_of(margin: float | None) -> dict:
+def settings_of(margin: float | None, floor: float = 0.0) -> dict:
     """Scene settings: None is the previous default (S 2, FN = M g, no pushes)."""
     if margin is None:
         return {"mu": MU, "margin": 2.0, "push": 0.0}
-    return {"mu": MU, "margin": margin, "min_normal": 0.0, "push": PUSH}
+    return {"mu": MU, "margin": margin, "min_normal": 0.0, "push": PUSH, "push_floor": floor}
 
 
-def shipped(margins: list[float]) -> dict:
-    """Rows per (setting, object, fingers): V, held 9, held 12."""
+def label_of(margin: float, floor: float) -> str:
+    return f"S {margin:g} d {floor:g}"
+
+
+def least_pushed_normal(sol) -> float | None:
+    """The model's least normal force under the pushes, in shares of M g / n (None: no posture)."""
+    import numpy as np
+
+    from handpose.hand.torques import torque_map
+    from handpose.pipeline import _disturbed_model
+
+    post = sol.posture
+    if not post.feasible or post.friction is None or post.friction.push == 0:
+        return None
+    if sol.hand is not None and sol.hand.ok:
+        model = _disturbed_model(post, torque_map(sol.hand, sol.grasp.contacts), 9.81)
+    else:
+        from handpose.friction.model import FrictionModel
+
+        fr = post.friction
+        model = FrictionModel(
+            sol.grasp, fr.mu, 9.81, margin=fr.margin, push=fr.push, push_floor=fr.push_floor
+        )
+    states = model.disturbed_forces(np.asarray(post.push_direction), np.asarray(post.forces))
+    fn = np.array([model.normal_forces(f) for f in states])
+    return float(fn.min() * sol.grasp.n / sol.grasp.weight(9.81))
+
+
+def _same(a, b) -> bool:
+    """Whether two solutions carry the same forces at the same posture (a floor that does not bind)."""
+    import numpy as np
+
+    pa, pb = a.posture, b.posture
+    if not (pa.feasible and pb.feasible):
+        return pa.feasible == pb.feasible and (a.hand is None) == (b.hand is None)
+    same = np.allclose(pa.forces, pb.forces, rtol=1e-6, atol=1e-9 * a.grasp.weight(9.81))
+    if a.hand is not None and b.hand is not None:
+        same = same and np.allclose(np.asarray(a.hand.object_pose), np.asarray(b.hand.object_pose), atol=1e-9)
+    return bool(same)
+
+
+def shipped(margins: list[float], floors: list[float]) -> dict:
+    """Rows per (setting, object, fingers): V, held 9, held 12, reason, fn push, reused."""
     hard = harder_cases()
     rows = {}
-    for label, margin in [("today", None)] + [(f"S {m:g}", m) for m in margins]:
+    grid = [("today", None, 0.0)] + [(label_of(m, d), m, d) for m in margins for d in floors]
+    for label, margin, floor in grid:
         for obj in SHIPPED:
             for hand in HANDS:
-                extra = settings_of(margin)
+                extra = settings_of(margin, floor)
                 if margin is None:
                     from handpose.geometry.objects import load_object
 
                     extra["min_normal"] = load_object(obj).mass * 9.81
                 sol = solve(Scene(object=obj, hand=hand, **extra))
                 V = sol.posture.cost if sol.posture.feasible else None
-                rows[label, obj, hand] = (V, _held(sol), _held(sol, hard), sol.reason)
+                base = (
+                    rows.get((label_of(margin, 0.0), obj, hand)) if margin is not None and floor > 0 else None
+                )
+                if base is not None and _same(sol, base[-1]):
+                    rows[label, obj, hand] = (
+                        V,
+                        base[1],
+                        base[2],
+                        sol.reason,
+                        least_pushed_normal(sol),
+                        True,
+                        sol,
+                    )
+                else:
+                    held9, held12 = _held(sol), _held(sol, hard)
+                    rows[label, obj, hand] = (
+                        V,
+                        held9,
+                        held12,
+                        sol.reason,
+                        least_pushed_normal(sol),
+                        False,
+                        sol,
+                    )
+            print(f"  {label} {obj} done", flush=True)
     return rows
 
 
-def print_shipped(rows: dict, margins: list[float]) -> None:
+def print_shipped(rows: dict, margins: list[float], floors: list[float]) -> None:
     print(f"== shipped grasps, mu {MU}: V [N^2], V / today's (S 2, FN = M g, no push), cases held")
     print("   9: the check's cases; 12: the harder ones; hand: Allegro, points: three point fingers")
-    head = f"{'setting':<8} {'object':<9} {'V':>8} {'ratio':>6} {'hand 9':>7} {'pts 9':>6}"
-    print(head + f" {'hand 12':>8} {'pts 12':>7}")
-    for label in ["today"] + [f"S {m:g}" for m in margins]:
+    print("   fn push: the model's least normal force under the pushes [M g / n], points / hand")
+    print("   '=': the floor does not bind (same forces as delta 0): the delta 0 verdicts")
+    head = f"{'setting':<12} {'object':<9} {'V':>8} {'ratio':>6} {'hand 9':>7} {'pts 9':>6}"
+    print(head + f" {'hand 12':>8} {'pts 12':>7} {'fn push':>11}")
+    labels = ["today"] + [label_of(m, d) for m in margins for d in floors]
+    summary = []
+    for label in labels:
         tot = [0, 0, 0, 0]
+        worst = 0.0
         for obj in SHIPPED:
-            Vh, h9, h12, reason = rows[label, obj, "allegro_right"]
-            Vp, p9, p12, _ = rows[label, obj, "none"]
+            Vh, h9, h12, reason, fnh, reh, _ = rows[label, obj, "allegro_right"]
+            Vp, p9, p12, _, fnp, rep, _ = rows[label, obj, "none"]
             V0 = rows["today", obj, "none"][0]
             ratio = f"{Vp / V0:6.2f}" if Vp is not None and V0 else "   n/a"
+            worst = max(worst, Vp / V0 if Vp is not None and V0 else float("inf"))
             for i, v in enumerate((h9, p9, h12, p12)):
                 tot[i] += v or 0
             V = f"{Vp:8.3f}" if Vp is not None else "    none"
-            line = f"{label:<8} {obj:<9} {V} {ratio} {_text(h9, 9):>7} {_text(p9, 9):>6}"
-            line += f" {_text(h12, 12):>8} {_text(p12, 12):>7}"
+            fn = " / ".join("  - " if x is None else f"{x:4.2f}" for x in (fnp, fnh))
+            line = f"{label:<12} {obj:<9} {V} {ratio} {_text(h9, 9):>7} {_text(p9, 9):>6}"
+            line += f" {_text(h12, 12):>8} {_text(p12, 12):>7} {fn:>11}"
+            line += "  " + ("=" if rep else " ") + ("=" if reh else " ")
             if h9 is None and reason:
                 line += f"  (hand: {reason[:70]})"
             print(line)
         n = len(SHIPPED)
         print(
-            f"{label:<8} {'total':<9} {'':>8} {'':>6} {tot[0]:>3}/{9 * n} {tot[1]:>3}/{9 * n} "
+            f"{label:<12} {'total':<9} {'':>8} {'':>6} {tot[0]:>3}/{9 * n} {tot[1]:>3}/{9 * n} "
+            f"{tot[2]:>4}/{12 * n} {tot[3]:>4}/{12 * n}"
+        )
+        summary.append((label, worst, tot))
+    n = len(SHIPPED)
+    print("\n== summary: the largest V / today's over the objects, cases held (hand, points)")
+    print(f"{'setting':<12} {'max ratio':>9} {'hand 9':>7} {'pts 9':>7} {'hand 12':>8} {'pts 12':>7}")
+    for label, worst, tot in summary:
+        print(
+            f"{label:<12} {worst:9.2f} {tot[0]:>3}/{9 * n} {tot[1]:>3}/{9 * n} "
             f"{tot[2]:>4}/{12 * n} {tot[3]:>4}/{12 * n}"
         )
 
 
-def plans(margins: list[float], top: int) -> None:
+def plans(margins: list[float], top: int, floor: float = 0.0) -> None:
     print(f"\n== top-{top} planned grasps with the Allegro hand (handpose plan), each checked in the hand")
     print(f"{'setting':<8} {'object':<9} {'V of the top grasps [N^2]':<44} {'spread':>7}  held of 9")
-    for label, margin in [("today", None)] + [(f"S {m:g}", m) for m in margins]:
+    for label, margin in [("today", None)] + [(label_of(m, floor), m) for m in margins]:
         for obj in SHIPPED:
-            extra = settings_of(margin)
+            extra = settings_of(margin, floor)
             if margin is None:
                 extra.pop("min_normal", None)  # the planner's previous default: FN = M g
                 from handpose.geometry.objects import load_object
@@ -191,20 +277,24 @@ def main() -> None:
     """Run and print the grid."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--margins", default="1.25,1.5,1.75,2", help="the grid of S")
+    parser.add_argument("--floors", default="0", help="the grid of the push floor delta [M g / n]")
     parser.add_argument("--plans", action="store_true", help="also plan and check the top grasps")
+    parser.add_argument("--plans-only", action="store_true", help="only plan (at each S and the first floor)")
     parser.add_argument("--top", type=int, default=5)
     parser.add_argument("--responses", action="store_true", help="only measure the response models")
     args = parser.parse_args()
     margins = [float(m) for m in args.margins.split(",")]
+    floors = [float(d) for d in args.floors.split(",")]
     warnings.simplefilter("ignore")
     t = time.perf_counter()
     if args.responses:
         responses()
         return
-    rows = shipped(margins)
-    print_shipped(rows, margins)
-    if args.plans:
-        plans(margins, args.top)
+    if not args.plans_only:
+        rows = shipped(margins, floors)
+        print_shipped(rows, margins, floors)
+    if args.plans or args.plans_only:
+        plans(margins, args.top, floors[0])
     print(f"\n({time.perf_counter() - t:.0f} s)")
 
 

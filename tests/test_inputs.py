@@ -170,3 +170,26 @@ def test_the_cli_help_states_the_rules_modules_defaults(monkeypatch, capsys):
     assert "(default 7)" in text and "1234 with a hand" in text and "default 2.5" in text
     assert "default 0.45" in text
 
+
+def test_the_push_floor_defaults_and_checks_in_one_rule(monkeypatch):
+    """delta: None is inputs.DEFAULT_PUSH_FLOOR in every entry point; out of range, refused (CLI: exit 2)."""
+    from handpose.core.contacts import project_contacts
+    from handpose.core.grasp import build_grasp
+    from handpose.friction.model import FrictionModel
+    from handpose.friction.result import friction_result
+    from handpose.geometry.objects import load_object
+    from tests.conftest import run_cli
+
+    with pytest.raises(InputError, match=r"push_floor must be in \[0, 5\]"):
+        inputs.check_push_floor(-0.1)
+    r = run_cli("solve", "--object", "egg", "--mu", "0.5", "--push-floor", "6")
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        "error: push_floor must be in [0, 5], got 6.0"
+    ]
+    monkeypatch.setattr(inputs, "DEFAULT_PUSH_FLOOR", 0.4)
+    obj = load_object("egg")
+    grasp = build_grasp(obj, project_contacts(obj, obj.default_contacts))
+    assert FrictionModel(grasp, 0.5).push_floor == 0.4
+    assert friction_result(grasp, 0.5).friction.push_floor == 0.4
+    sol = handpose.solve(Scene(object="egg", mu=0.5))
+    assert sol.posture.friction.push_floor == 0.4 and sol.to_dict()["posture"]["push_floor"] == 0.4

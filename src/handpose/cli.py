@@ -109,6 +109,13 @@ def _add_inputs(p: argparse.ArgumentParser, contacts: bool = True) -> None:
         f"default {d.DEFAULT_PUSH:g}, 0: none, at most {d.PUSH[1]:g})",
     )
     p.add_argument(
+        "--push-floor",
+        type=float,
+        metavar="D",
+        help=f"under each push every contact keeps f_n >= D M g / n, none at rest (with --mu; "
+        f"default {d.DEFAULT_PUSH_FLOOR:g}, at most {d.PUSH_FLOOR[1]:g})",
+    )
+    p.add_argument(
         "--response",
         choices=d.RESPONSES,
         help="how the forces answer a push: weighted by the hand's stiffness (default "
@@ -340,6 +347,7 @@ def _scene_from_args(args: argparse.Namespace) -> Any:
         margin=args.margin,
         min_normal=args.min_normal,
         push=args.push,
+        push_floor=args.push_floor,
         response=args.response,
         torque_limits=args.torque_limits,
         hand=args.hand,

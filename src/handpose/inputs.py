@@ -38,6 +38,11 @@ DEFAULT_MU = 0.5
 DEFAULT_MARGIN = 1.75
 DEFAULT_MIN_NORMAL_WEIGHTS = 0.0  # [Mg] per contact
 DEFAULT_PUSH = 0.3  # [Mg] pushes along the six world axes the forces must hold (the check's)
+# the least normal force of every contact under each push, as a share delta of its weight share:
+# f_n >= delta M g / n in every pushed state (none at rest). The check's failures under a push
+# are lost contacts, not slips (bench/capacity_egg_points.txt): a floor guards that failure
+# directly where the margin S guards slipping. 0: no floor (bench/least_force_grid.txt)
+DEFAULT_PUSH_FLOOR = 0.0
 RESPONSES = ("min_norm", "stiffness")  # how the contact forces answer a push
 # the response when none is given: the hand's own compliance where there is a hand (it
 # matched MuJoCo's pad forces better; docs/friction.md, "Response models"), else the minimum-norm one
@@ -61,6 +66,7 @@ CONTACTS = (3, 64)  # number of contacts
 SURFACES = ("mesh", "hull")
 DEFAULT_SURFACE = "mesh"
 PUSH = (0.0, 10.0)  # [Mg] disturbance pushes of the friction model
+PUSH_FLOOR = (0.0, 5.0)  # delta: the floor under a push in shares of M g / n (1: the whole share)
 MARGIN = (1.0, 100.0)  # friction safety factor S
 MIN_NORMAL_WEIGHTS = (0.0, 1000.0)  # [Mg] the squeeze FN, in object weights
 # a plan's candidate contact sets: about 30 ms each, so 1e5 is about an hour. The screen runs in
@@ -162,6 +168,14 @@ def check_min_normal(value: Any, weight: float | None = None) -> float:
 def check_push(value: Any) -> float:
     """Return a push P [Mg] within :data:`PUSH`."""
     return number("push", value, PUSH, "Mg")
+
+
+def check_push_floor(value: Any) -> float:
+    """Return the push floor delta within :data:`PUSH_FLOOR` (None: :data:`DEFAULT_PUSH_FLOOR`).
+
+    Under every push each of the n contacts keeps ``f_n >= delta M g / n``.
+    """
+    return number("push_floor", DEFAULT_PUSH_FLOOR if value is None else value, PUSH_FLOOR)
 
 
 def default_response(hand: Any) -> str:

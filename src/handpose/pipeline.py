@@ -26,6 +26,7 @@ from handpose.inputs import (
     check_margin,
     check_min_normal,
     check_push,
+    check_push_floor,
     check_response,
     check_surface,
     margins,
@@ -275,6 +276,7 @@ def _hold(posture: PostureResult, hand: Any, scene: Scene, g: float) -> tuple[Po
                 starts=_array(posture.push_direction)[None],
                 push=fr.push,
                 stiffness=_hand_stiffness(grasp, tm) if stiff else None,
+                push_floor=fr.push_floor,
             )
             if better.feasible:
                 posture, hand = better, hand.moved(better.object_pose)
@@ -343,6 +345,7 @@ def _disturbed_model(posture: PostureResult, tm: Any, g: float) -> Any:
         torques=tm,
         push=fr.push,
         stiffness=stiffness,
+        push_floor=fr.push_floor,
     )
 
 
@@ -387,7 +390,16 @@ def _posture(grasp: Grasp, scene: Scene, g: float) -> PostureResult:
         from handpose.friction.result import friction_result
 
         margin, min_normal, push = planning_margins(scene, grasp.weight(g))
-        return friction_result(grasp, scene.mu, g, given, margin=margin, min_normal=min_normal, push=push)
+        return friction_result(
+            grasp,
+            scene.mu,
+            g,
+            given,
+            margin=margin,
+            min_normal=min_normal,
+            push=push,
+            push_floor=planning_floor(scene),
+        )
     if given is not None:
         return evaluate_posture(grasp, given[0], given[1], g)
     return optimal_posture(grasp, g, method=scene.method)
@@ -401,11 +413,12 @@ def _check_margins(scene: Scene) -> None:
         check_min_normal(scene.min_normal)  # the upper bound, M g times a factor, once loaded
     if scene.push is not None:
         check_push(scene.push)
+    check_push_floor(scene.push_floor)
     check_response(scene.response, scene.hand)
-    planned = (scene.margin, scene.min_normal, scene.push)
+    planned = (scene.margin, scene.min_normal, scene.push, scene.push_floor)
     if scene.mu is None and any(v is not None for v in planned):
         warnings.warn(
-            "margin, min_normal and push plan friction grasps (--mu); the paper's push-or-pull model has no "
+            "margin, min_normal, push and push_floor plan friction grasps (--mu); the paper's push-or-pull model has no "
             "friction, so they are not used",
             HandposeWarning,
             stacklevel=3,
@@ -418,6 +431,14 @@ def planning_margins(scene: Scene, weight: float) -> tuple[float, float, float]:
     The rule is :func:`handpose.inputs.margins`, which the model classes apply too.
     """
     return margins(scene.margin, scene.min_normal, weight, scene.push)
+
+
+def planning_floor(scene: Scene) -> float:
+    """The push floor delta a friction grasp is planned with: the scene's, else the default.
+
+    The rule is :func:`handpose.inputs.check_push_floor`.
+    """
+    return check_push_floor(scene.push_floor)
 
 
 def planning_response(scene: Scene) -> str:

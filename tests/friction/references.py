@@ -84,11 +84,13 @@ class RobustReference:
     minimize |f|^2 s.t. L f = w(u); every contact in its cone |f_t| <= (mu / S) f_n at rest
     and in each disturbed state f + L^+ (-p_k, -c x p_k), p_k = +-P M g R(u)^T e_j the push
     on the object at its COM c (R the reported rotation mesh -> world); with a torque map, |tau| <= limits in
-    every state, tau = gravity (-g u) + contact f.
+    every state, tau = gravity (-g u) + contact f; with a floor delta, f_n >= delta M g / n
+    in each disturbed state.
     """
 
-    def __init__(self, grasp, mu, margin, push, torques=None, stiffness=None):
+    def __init__(self, grasp, mu, margin, push, torques=None, stiffness=None, floor=0.0):
         self.grasp, self.mu, self.push, self.torques = grasp, mu / margin, push, torques
+        self.floor = floor * grasp.weight(G) / grasp.n  # f_n >= delta M g / n under each push
         self.L = np.asarray(grasp.L)
         if stiffness is None:
             self.Lp = np.linalg.pinv(self.L)
@@ -113,12 +115,14 @@ class RobustReference:
         """(optimal value, (n, 3) forces) at push direction u, or (None, None)."""
         f = cp.Variable(self.L.shape[1])
         cons = [self.L @ f == np.asarray(self.grasp.wrench(u, G))]
-        for d in self.states(u):
+        for k, d in enumerate(self.states(u)):
             x = f + d
             for i in range(self.grasp.n):
                 xi = x[3 * i : 3 * i + 3]
                 fn = self.inward[i] @ xi
                 cons.append(cp.SOC(self.mu * fn, xi - fn * self.inward[i]))
+                if k > 0 and self.floor > 0:  # the push floor: pushed states only
+                    cons.append(fn >= self.floor)
             if self.torques is not None:
                 tau = self.torques.gravity @ (-G * u) + self.torques.contact @ x
                 cons += [tau <= self.torques.limits, -tau <= self.torques.limits]

@@ -213,3 +213,68 @@ def test_frictionless_contacts_cannot_hold_a_push():
     assert plain.feasible and plain.cost >= (Mg**2) / 3 * (1 - 1e-9)
     r = run_cli("solve", "--object", "box", "--mu", "0")
     assert r.returncode == 3 and "frictionless" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("name", ["egg", "bottle"])
+def test_push_floor_matches_an_independent_program(name):
+    """A floor that binds (delta 1.5, above the free optimum's 0.6-1 M g / n under a push).
+
+    V and the forces equal cvxpy's, every pushed normal force keeps delta M g / n, V rises.
+    """
+    grasp = shipped(name)
+    delta = 1.5
+    model = FrictionModel(grasp, 0.5, G, margin=1.5, push=P, push_floor=delta)
+    free = FrictionModel(grasp, 0.5, G, margin=1.5, push=P, push_floor=0.0)
+    ref = RobustReference(grasp, 0.5, 1.5, P, floor=delta)
+    Mg = grasp.weight(G)
+    compared = raised = 0
+    for u in fibonacci_sphere(12):
+        value, forces = ref.solve(u)
+        sol = model.solve(u)
+        assert sol.feasible == (value is not None)
+        if value is None:
+            continue
+        compared += 1
+        assert sol.cost == pytest.approx(value, rel=1e-6, abs=1e-7 * Mg**2)
+        np.testing.assert_allclose(sol.forces, forces, atol=1e-4 * Mg)
+        pushed = np.array([model.normal_forces(f) for f in model.disturbed_forces(u, sol.forces)])
+        assert pushed.min() >= delta * Mg / grasp.n * (1 - 1e-6)
+        base = free.solve(u)
+        raised += base.feasible and sol.cost > base.cost * (1 + 1e-6)
+    assert compared >= 4 and raised >= 1
+
+
+def test_push_floor_adds_pushed_rows_only():
+    """The floor adds n half-lines to each pushed state and none at rest; without pushes, none at all."""
+    grasp = shipped("egg")
+    n = grasp.n
+    with_floor = FrictionModel(grasp, 0.5, G, margin=1.5, push=P, push_floor=0.3).program.rows
+    without = FrictionModel(grasp, 0.5, G, margin=1.5, push=P, push_floor=0.0).program.rows
+    assert with_floor.rest == without.rest and with_floor.rest_cones == without.rest_cones
+    assert len(with_floor.dims) == len(without.dims) + 6 * n
+    U = fibonacci_sphere(8)
+    np.testing.assert_array_equal(with_floor.h(U)[:, : with_floor.rest], without.h(U)[:, : without.rest])
+    plain = FrictionModel(grasp, 0.5, G, margin=1.0, push=0.0, push_floor=0.3)
+    coulomb = FrictionModel(grasp, 0.5, G, margin=1.0, push=0.0, push_floor=0.0)
+    assert plain.program.rows.dims.tolist() == coulomb.program.rows.dims.tolist() == [3] * n
+    a, b = (
+        friction_result(grasp, 0.5, G, margin=1.0, push=0.0, push_floor=0.3),
+        friction_result(grasp, 0.5, G, margin=1.0, push=0.0, push_floor=0.0),
+    )
+    assert a.cost == b.cost and a.friction.push_floor == 0.3
+    np.testing.assert_array_equal(a.forces, b.forces)
+
+
+def test_the_batched_screen_keeps_the_floor():
+    """The planner's batched screen (cost_matrix) solves the same floored program as a single solve."""
+    from handpose.friction.search import cost_matrix
+
+    grasp = shipped("egg")
+    model = FrictionModel(grasp, 0.5, G, margin=1.5, push=P, push_floor=1.5)
+    U = fibonacci_sphere(10)
+    V = cost_matrix([model], U)[0]
+    exact = np.array([model.solve(u).cost or np.inf for u in U])
+    assert np.isfinite(V).sum() >= 4
+    np.testing.assert_array_equal(np.isfinite(V), np.isfinite(exact))
+    finite = np.isfinite(V)
+    np.testing.assert_allclose(V[finite], exact[finite], rtol=1e-4)

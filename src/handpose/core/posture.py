@@ -80,6 +80,8 @@ class FrictionDetails:
         reason: why no posture is feasible, or None.
         push: P [Mg]: the forces were planned to hold pushes of P M g along the six world
             axes (0: no pushes).
+        push_floor: delta: under each push every contact keeps ``f_n >= delta M g / n``
+            (0: no floor).
         response: how a push changes the forces: ``"min_norm"`` (the minimum-norm response)
             or ``"stiffness"`` (weighted by the hand's stiffness, :func:`stiffness_response`).
         push_capacity: the largest push [Mg] the planned forces hold in the model's
@@ -104,6 +106,7 @@ class FrictionDetails:
     response: str = "min_norm"
     push_capacity: float | None = None
     worst_usage: np.ndarray | None = None
+    push_floor: float = 0.0
 
     def __post_init__(self) -> None:
         require_finite(

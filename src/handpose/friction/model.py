@@ -15,7 +15,9 @@ each of six pushes ``+-P M g`` at the COM along the world axes at the posture, t
 answering a push by the minimum-norm change ``-L^+ w`` or, given the contacts' stiffness,
 by the stiffness-weighted one. Each pushed state adds cone rows in the same unknowns: the
 program stays a cone program; only the rows' offsets depend (nonlinearly, through the
-world axes) on the posture. The squeeze FN is kept at rest.
+world axes) on the posture. The squeeze FN is kept at rest; the push floor
+``f_n >= delta M g / n`` (``push_floor``) in the pushed states only: a guard against the
+failure pushes cause in simulation, a finger losing its contact.
 
 Force problem at a fixed posture (gravity direction -u): minimize ``sum |f_i|^2`` subject
 to force and torque balance against gravity and the constraints above. Balance leaves the
@@ -88,6 +90,9 @@ class FrictionModel:
             :func:`handpose.hand.torques.contact_stiffness`): a push is then met by the
             stiffness-weighted response (:func:`handpose.friction.response.stiffness_response`),
             not the minimum-norm one.
+        push_floor: delta: under each push every contact keeps ``f_n >= delta M g / n``
+            (none at rest: the weight alone is planned as without it); None:
+            ``inputs.DEFAULT_PUSH_FLOOR``, as the pipeline. Only with pushes.
     """
 
     def __init__(
@@ -101,6 +106,7 @@ class FrictionModel:
         torques: TorqueMap | None = None,
         push: float | None = None,
         stiffness: np.ndarray | None = None,
+        push_floor: float | None = None,
     ):
         p = ReducedProgram(
             grasp,
@@ -111,12 +117,13 @@ class FrictionModel:
             torques=torques,
             push=push,
             stiffness=stiffness,
+            push_floor=push_floor,
         )
         self.program = p
         # the checked inputs
         self.grasp, self.g, self.n, self.mu, self.Mg = p.grasp, p.g, p.n, p.mu, p.Mg
         self.margin, self.min_normal, self.push = p.margin, p.min_normal, p.push
-        self.torques, self.response = p.torques, p.response
+        self.torques, self.response, self.push_floor = p.torques, p.response, p.push_floor
 
     # ---- fixed posture ----
     def evaluate(self, U: np.ndarray, accuracy: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

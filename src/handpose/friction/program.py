@@ -23,7 +23,7 @@ from handpose.friction.cones import cone_block, cone_slices, normal_block
 from handpose.friction.response import push_response, push_vectors
 from handpose.friction.solution import ForceSolution
 from handpose.hand.torques import TorqueMap
-from handpose.inputs import check_gravity, check_mu, margins
+from handpose.inputs import check_gravity, check_mu, check_push_floor, margins
 from handpose.tolerances import tol
 
 
@@ -129,6 +129,7 @@ class ReducedProgram:
         torques: TorqueMap | None,
         push: float | None,
         stiffness: np.ndarray | None,
+        push_floor: float | None = None,
     ):
         self.grasp = grasp
         self.g = check_gravity(g)
@@ -137,6 +138,8 @@ class ReducedProgram:
         self.Mg = grasp.weight(self.g)
         self.margin, self.min_normal, self.push = margins(margin, min_normal, self.Mg, push)
         self.fn = self.min_normal / self.Mg  # the squeeze in units of Mg
+        self.push_floor = check_push_floor(push_floor)
+        self.floor = self.push_floor / n  # each contact's f_n under a push, in units of Mg
         self.torques = torques
         self.response = "min_norm" if stiffness is None else "stiffness"
         self.mu_plan = self.mu / self.margin  # the cones the forces are planned in
@@ -216,8 +219,9 @@ class ReducedProgram:
 def fixed_rows(p: ReducedProgram) -> Rows:
     """Rows of the fixed-posture program: cones, f_n >= FN (when FN > 0), torque limits.
 
-    With pushes, the cones and the torque limits again for each of the six disturbed
-    states ``f0 - P Phi d`` (the squeeze is kept at rest only).
+    With pushes, the cones, the push floor ``f_n >= delta / n`` (when delta > 0) and the
+    torque limits again for each of the six disturbed states ``f0 - P Phi d`` (the squeeze
+    is kept at rest only, the floor under the pushes only).
     """
     C, dims = p.cone_block()
     s0 = np.zeros(len(C))
@@ -234,6 +238,11 @@ def fixed_rows(p: ReducedProgram) -> Rows:
         return Rows(Su, Sy, s0, np.array(dims, dtype=np.int64), rest=len(Su), rest_cones=len(dims))
     Cd, ddims = p.cone_block()
     Du, Dy, D0, Dd = Cd @ p.Fu, Cd @ p.Fy, np.zeros(len(Cd)), -Cd @ p.Phi_d
+    if p.floor > 0:  # the same unknowns: f_n(f0 - P Phi_d d) >= delta / n, one half-line per contact
+        Sn = normal_block(p.inward)
+        Du, Dy, Dd = np.vstack([Du, Sn @ p.Fu]), np.vstack([Dy, Sn @ p.Fy]), np.vstack([Dd, -Sn @ p.Phi_d])
+        D0 = np.concatenate([D0, np.full(p.n, -p.floor)])
+        ddims += [1] * p.n
     if p.torques is not None:
         Tu, Ty, t0 = p.torque_rows(p.torques)
         Td = p.torque_push_rows(p.torques)

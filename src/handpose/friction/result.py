@@ -37,6 +37,7 @@ def friction_result(
     starts: np.ndarray | None = None,
     push: float | None = None,
     stiffness: np.ndarray | None = None,
+    push_floor: float | None = None,
 ) -> PostureResult:
     """The friction model's posture result: optimal over the sphere, or at a given posture.
 
@@ -53,13 +54,23 @@ def friction_result(
             None for the default (as :class:`FrictionModel`).
         stiffness: (3n, 3n) the contacts' stiffness (a hand's), for the stiffness-weighted
             response to the pushes; None: the minimum-norm response.
+        push_floor: delta, the least normal force under a push in shares of M g / n, or
+            None for the default (as :class:`FrictionModel`).
 
     Returns:
         A PostureResult with ``model="friction"`` and ``friction`` details; ``feasible``
         False (with a reason) when no force distribution can hold the object.
     """
     model = FrictionModel(
-        grasp, mu, g, margin=margin, min_normal=min_normal, torques=torques, push=push, stiffness=stiffness
+        grasp,
+        mu,
+        g,
+        margin=margin,
+        min_normal=min_normal,
+        torques=torques,
+        push=push,
+        stiffness=stiffness,
+        push_floor=push_floor,
     )
     return model_result(model, posture, starts)
 
@@ -145,6 +156,7 @@ def _details(
         friction_usage=readonly(model.friction_usage(forces)) if forces is not None and held else None,
         reason=reason,
         push=model.push,
+        push_floor=model.push_floor,
         response=model.response,
         push_capacity=model.push_capacity(u, forces) if u is not None and forces is not None else None,
         worst_usage=readonly(model.worst_usage(u, forces)) if u is not None and forces is not None else None,

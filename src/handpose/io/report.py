@@ -64,6 +64,7 @@ def to_dict(sol: SolutionLike) -> dict[str, Any]:
                 "margin": float(fr.margin),
                 "min_normal": float(fr.min_normal),
                 "push": float(fr.push),
+                "push_floor": float(fr.push_floor),
                 "response": fr.response,
                 "push_capacity": _opt(fr.push_capacity),
                 "torque_limited": bool(fr.torque_limited),

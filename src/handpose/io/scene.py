@@ -12,6 +12,7 @@ A scene holds the same keys as ``handpose solve``'s flags::
     surface = "mesh"               # fingers on the real surface, or "hull" (the paper's convex model)
     mu = 0.5                       # friction coefficient, or one per contact: [0.5, 0.5, 0.8]
     push = 0.3                     # [Mg] pushes along the world axes to hold (friction model)
+    push_floor = 0.0               # under a push every f_n >= push_floor M g / n (friction model)
     response = "stiffness"         # or "min_norm": how the forces answer a push
     method = "closed_form"         # or "numeric" (frictionless model only)
     title = "Box in an Allegro hand"
@@ -64,6 +65,8 @@ class Scene:
             None for the default (``inputs.DEFAULT_MIN_NORMAL_WEIGHTS`` object weights).
         push: P [Mg]: friction grasps also hold pushes of P M g at the COM along the six
             world axes, or None for the default (``inputs.DEFAULT_PUSH``); 0 turns them off.
+        push_floor: delta: under each push every contact keeps ``f_n >= delta M g / n``,
+            or None for the default (``inputs.DEFAULT_PUSH_FLOOR``).
         response: how the forces answer a push: ``"stiffness"`` (weighted by the hand's
             stiffness) or ``"min_norm"``, or None for the default
             (:func:`handpose.inputs.default_response`: stiffness with a hand).
@@ -87,6 +90,7 @@ class Scene:
     margin: float | None = None
     min_normal: float | None = None
     push: float | None = None
+    push_floor: float | None = None
     response: str | None = None
     torque_limits: bool = DEFAULT_TORQUE_LIMITS
     method: str = DEFAULT_METHOD
@@ -138,7 +142,7 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
         candidate = p.parent / obj
         looks_like_path = "/" in obj or os.sep in obj or Path(obj).suffix != ""
         values["object"] = str(candidate) if looks_like_path else obj
-    for key in ("scale", "mass", "density", "gravity", "margin", "min_normal", "push"):
+    for key in ("scale", "mass", "density", "gravity", "margin", "min_normal", "push", "push_floor"):
         if key in data:
             values[key] = _number(key, data[key])
     if "contacts" in data:

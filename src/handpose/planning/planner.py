@@ -512,6 +512,7 @@ class Planner:
                     margin=self.margin,
                     min_normal=self.min_normal,
                     push=self.push,
+                    push_floor=self.scene.push_floor,
                 )
             )
             self.report("screen", len(self.table) + len(models), self.candidates)
