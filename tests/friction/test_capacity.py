@@ -90,3 +90,37 @@ def test_a_row_already_outside_at_rest_gives_no_capacity():
     assert ray_exit(np.array([-0.1]), np.array([1.0]), [1]) == 0.0
     assert ray_exit(np.array([0.1]), np.array([-1.0]), [1]) == pytest.approx(0.1)
     assert math.isinf(ray_exit(np.array([0.1]), np.array([1.0]), [1]))
+
+
+def test_push_capacity_ends_where_a_normal_force_reaches_the_floor():
+    """With a push floor the capacity ends where a contact slips or its f_n falls to delta M g / n.
+
+    Bisection on both conditions agrees; the floor lowers the capacity where it is what fails first.
+    """
+    grasp = shipped("egg")
+    Mg, delta = grasp.weight(G), 1.2
+    lowered = 0
+    floored = FrictionModel(grasp, 0.5, G, margin=1.5, push=P, push_floor=delta)
+    free = FrictionModel(grasp, 0.5, G, margin=1.5, push=P, push_floor=0.0)
+    for u in fibonacci_sphere(8):
+        sol = floored.solve(u)
+        if not sol.feasible:
+            continue
+
+        def holds(p, sol=sol, u=u):
+            states = floored.disturbed_forces(u, sol.forces, p)
+            return all(
+                (floored.normal_forces(f) >= delta * Mg / grasp.n).all()
+                and (floored.friction_usage(f) <= 1 + 1e-12).all()
+                for f in states
+            )
+
+        lo, hi = 0.0, 4.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if holds(mid) else (lo, mid)
+        cap = floored.push_capacity(u, sol.forces)
+        assert cap == pytest.approx(lo, abs=1e-6)
+        assert cap >= P - 1e-9  # the plan holds its own pushes above the floor
+        lowered += cap < free.push_capacity(u, sol.forces) - 1e-6
+    assert lowered >= 1

@@ -85,8 +85,9 @@ class FrictionDetails:
         response: how a push changes the forces: ``"min_norm"`` (the minimum-norm response)
             or ``"stiffness"`` (weighted by the hand's stiffness, :func:`stiffness_response`).
         push_capacity: the largest push [Mg] the planned forces hold in the model's
-            response within the real cones mu (not mu / S) and the torque limits
-            (:meth:`FrictionModel.push_capacity`), or None (no push makes them slip).
+            response within the real cones mu (not mu / S), every normal force above the
+            push floor, and the torque limits (:meth:`FrictionModel.push_capacity`), or
+            None (no push makes them slip).
         worst_usage: (n,) each contact's largest friction usage at rest and under the
             pushes, or None.
     """

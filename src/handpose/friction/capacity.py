@@ -1,4 +1,10 @@
-"""The push capacity: the largest push the planned forces hold in the real friction cones."""
+"""The push capacity: the largest push the planned forces hold in the real friction cones.
+
+What fails under a push in simulation is a contact, not friction: a finger's normal force
+goes to zero and it separates (bench/capacity_egg_points.txt). So the capacity ends where
+the first contact would slip or where its normal force falls below the push floor
+``delta M g / n`` (the plan's, :attr:`ReducedProgram.floor`), whichever comes first.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +12,7 @@ import math
 
 import numpy as np
 
+from handpose.friction.cones import normal_block
 from handpose.friction.program import ReducedProgram
 from handpose.friction.response import push_vectors
 from handpose.tolerances import tol
@@ -16,8 +23,9 @@ def push_capacity(p: ReducedProgram, u: np.ndarray, forces: np.ndarray) -> float
 
     The rest forces fixed, each push ``+-P M g`` along a world axis answered by the
     model's response (``Phi_d``) must keep every contact in its real cone (mu, not the
-    planned mu / S: the margin is reserve, and this measures it) and, with a hand,
-    every joint within its torque limit: per state a ray ``x0 + P x1`` in a product of
+    planned mu / S: the margin is reserve, and this measures it), its normal force at
+    least the push floor ``delta M g / n`` (when the plan has one; the cone alone keeps it
+    >= 0) and, with a hand, every joint within its torque limit: per state a ray ``x0 + P x1`` in a product of
     cones, whose exit is exact (:func:`ray_exit`). So at a least-force optimum with
     S > 1 it exceeds the planned P unless a torque limit binds; with S = 1 it is the
     planned P. 0 when the rest forces already sit on a cone's edge and a push moves
@@ -31,6 +39,11 @@ def push_capacity(p: ReducedProgram, u: np.ndarray, forces: np.ndarray) -> float
     C, dims = p.cone_block(p.mu)
     units = push_vectors(u[None], 1.0)[0]  # (6, 3)
     x0, x1 = C @ f, -(C @ p.Phi_d) @ units.T  # (m,), (m, 6): rows per unit P
+    if p.floor > 0:  # f_n - delta / n >= 0 in every pushed state: the contact stays on
+        Sn = normal_block(p.inward)
+        x0 = np.concatenate([x0, Sn @ f - p.floor])
+        x1 = np.vstack([x1, -(Sn @ p.Phi_d) @ units.T])
+        dims = dims + [1] * p.n
     if p.torques is not None:
         scale = p.Mg * p.grasp.object.size
         tau = p.torques.torques(u, p.g, forces) / scale
