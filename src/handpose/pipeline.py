@@ -418,8 +418,8 @@ def _check_margins(scene: Scene) -> None:
     planned = (scene.margin, scene.min_normal, scene.push, scene.push_floor)
     if scene.mu is None and any(v is not None for v in planned):
         warnings.warn(
-            "margin, min_normal, push and push_floor plan friction grasps (--mu); the paper's push-or-pull model has no "
-            "friction, so they are not used",
+            "margin, min_normal, push and push_floor plan friction grasps (--mu); the paper's push-or-pull "
+            "model has no friction, so they are not used",
             HandposeWarning,
             stacklevel=3,
         )

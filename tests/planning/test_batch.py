@@ -433,6 +433,7 @@ OTHER = {  # for every field that decides a result, another valid value
     "margin": 3.0,
     "min_normal": 1.0,
     "push": 0.45,
+    "push_floor": 1.0,
     "response": "stiffness",  # with a hand (it is the hand's)
     "torque_limits": False,
     "gravity": 5.0,

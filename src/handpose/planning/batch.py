@@ -122,6 +122,8 @@ class Settings:
         min_normal: squeeze of every contact [N] (default None:
             ``inputs.DEFAULT_MIN_NORMAL_WEIGHTS`` object weights).
         push: pushes the forces hold [Mg] (default ``inputs.DEFAULT_PUSH``).
+        push_floor: delta, every normal force under a push at least delta M g / n
+            (default ``inputs.DEFAULT_PUSH_FLOOR``).
         response: how the forces answer a push (default
             :func:`handpose.inputs.default_response` of the hand).
         torque_limits: keep the joint torques within the hand's limits (with a hand).
@@ -140,6 +142,7 @@ class Settings:
     margin: float | None = None
     min_normal: float | None = None
     push: float | None = None
+    push_floor: float | None = None
     response: str | None = None
     torque_limits: bool = inputs.DEFAULT_TORQUE_LIMITS
     gravity: float = DEFAULT_GRAVITY
@@ -167,6 +170,7 @@ class Settings:
             check_mu,
             check_plan_counts,
             check_push,
+            check_push_floor,
             check_response,
             check_surface,
             default_candidates,
@@ -197,6 +201,7 @@ class Settings:
             margin=margin,
             min_normal=min_normal,
             push=push,
+            push_floor=check_push_floor(self.push_floor),
             response=response,
             gravity=check_gravity(self.gravity),
             top=top,
