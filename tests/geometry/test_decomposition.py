@@ -255,3 +255,35 @@ def test_coacds_log_lines_are_read_into_its_progress():
     assert {step[:2] for step in steps[3:]} == {("cutting", 219320)}
     merged = read_log_line(status, "[x] [CoACD] [info]  - Merge Convex Hulls")
     assert merged.step == "merging" and read_log_line(merged, "garbage") == merged
+
+
+def test_a_silent_child_is_a_hang_retried_at_the_next_seed(tmp_path, monkeypatch):
+    """A CoACD child whose log stays silent for COACD_STALL is killed and the next seed runs.
+
+    CoACD hung at random on two of 25 pybullet meshes; waiting for COACD_TIMEOUT (900 s)
+    and then remeshing cost 15 minutes and moved the pieces off the surface.
+    """
+    import time
+
+    monkeypatch.setenv(decomposition.CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(decomposition, "COACD_STALL", 1.0)
+    real_child = decomposition._CHILD
+    hang = (
+        "import json, sys, time\n"
+        "if json.loads(sys.argv[3])['seed'] == 0:\n"
+        "    print('[info] iter 0', flush=True); time.sleep(60)\n"
+    )
+    monkeypatch.setattr(decomposition, "_CHILD", hang + real_child)
+    seeds = []
+    real = decomposition._isolated
+
+    def traced(unit, faces, settings, mode, *progress):
+        seeds.append((mode, settings.seed))
+        return real(unit, faces, settings, mode, *progress)
+
+    monkeypatch.setattr(decomposition, "_isolated", traced)
+    mesh = ring(12)
+    start = time.monotonic()
+    assert len(decompose(mesh.vertices, mesh.faces).pieces) >= 3
+    assert seeds == [("off", 0), ("off", 1)]
+    assert time.monotonic() - start < 30.0

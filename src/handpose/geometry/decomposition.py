@@ -44,6 +44,10 @@ from handpose.tolerances import tol
 
 CACHE_ENV = "HANDPOSE_CACHE"
 COACD_TIMEOUT = 900.0  # [s] a decomposition still running then is abandoned (CoACD can hang)
+# [s] a CoACD run whose log stays silent this long has hung (it did, twice in 25 meshes, at
+# random: the same seeds then ran in 4-11 s); it is retried at the next seed. The longest
+# silence measured in a run that finished was 17.5 s (the remeshed mug, 94 s, loaded machine).
+COACD_STALL = 240.0
 PROGRESS_TICK = 0.25  # [s] between progress reports while CoACD runs
 SEED_TRIES = 3  # seeds a crashing CoACD is run with before remeshing (or giving up)
 
@@ -288,8 +292,9 @@ def _retried(
 
     CoACD crashes on some meshes at some seeds only (two of pybullet's random objects at
     seed 0, not at seed 1): retrying keeps a closed mesh's pieces on its surface, where
-    remeshing, the last resort, makes them stand ~1 % of the size proud of it. A run
-    abandoned at ``COACD_TIMEOUT`` is not retried.
+    remeshing, the last resort, makes them stand ~1 % of the size proud of it. A run whose
+    log was silent for ``COACD_STALL`` seconds counts as a crash; one abandoned at
+    ``COACD_TIMEOUT`` is not retried.
     """
     import dataclasses
 
@@ -347,9 +352,10 @@ def _isolated(
     """CoACD run in a child Python process (it can crash on some meshes), or None when it failed.
 
     A plain subprocess, not multiprocessing: it neither re-imports the caller's main module
-    nor needs a non-daemonic parent (Dask's workers are daemonic). With ``report``, CoACD
-    logs at its ``info`` level to the child's stdout, a pipe read here line by line into
-    ``status``, reported every ``PROGRESS_TICK`` seconds (elapsed from ``started``).
+    nor needs a non-daemonic parent (Dask's workers are daemonic). CoACD logs at its
+    ``info`` level to the child's stdout, a pipe read here line by line into ``status``
+    (reported every ``PROGRESS_TICK`` seconds, elapsed from ``started``, with ``report``);
+    a log silent for ``COACD_STALL`` seconds is a hung child, killed.
     """
     import dataclasses
     import json
@@ -366,7 +372,7 @@ def _isolated(
         np.savez(given, unit=unit, faces=faces)
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
         options = json.dumps(dataclasses.asdict(settings))
-        log = "error" if report is None else "info"
+        log = "info"  # also without a report: a silent log is how a hang is told
         args = [sys.executable, "-c", _CHILD, str(given), str(taken), options, mode, log]
         child = subprocess.Popen(  # it dies with this process, and is killed past the timeout
             args,
@@ -400,15 +406,17 @@ def _follow(
     """Read the child's log until it closes its stdout (True) or the deadline passes (False).
 
     Reports every ``PROGRESS_TICK`` seconds, and at once at each new step or cutting pass.
+    A log silent for ``COACD_STALL`` seconds ends it too (False): the child has hung.
     """
     import select
     import subprocess
 
     fd = child.stdout.fileno()
     pending, last, shown = b"", -float("inf"), ("", -1)
+    heard = time.perf_counter()  # the child's last word
     while True:
         now = time.perf_counter()
-        if now > deadline:
+        if now > deadline or now - heard > COACD_STALL:
             return False
         if report is not None and now - last >= PROGRESS_TICK:
             report(replace(status, seconds=now - started))
@@ -417,6 +425,7 @@ def _follow(
         if not ready:
             continue
         chunk = os.read(fd, 1 << 16)
+        heard = time.perf_counter()
         if not chunk:  # the child has ended (or closed its stdout): wait for it, within the deadline
             try:
                 child.wait(timeout=max(deadline - time.perf_counter(), 0.0))
