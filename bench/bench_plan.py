@@ -1,7 +1,7 @@
 """Benchmark grasp planning: speed per stage and quality against exhaustive and random search.
 
 Run: ``make bench`` or ``.venv/bin/python bench/bench_plan.py [--quick] [--no-exhaustive] [--hand
-NAME]``. On the shipped objects, with the pipeline's defaults (mu 0.5, S = 1.75, FN = 0,
+NAME] [--objects A,B]``. On the shipped objects, with the pipeline's defaults (mu 0.5, S = 1.75, FN = 0,
 pushes 0.3 Mg), it prints
 
 0. with ``--speed [PYBULLET_DATA]``: the plan against one solve of the same scene (the
@@ -174,6 +174,8 @@ def main() -> None:
     quick = "--quick" in sys.argv
     exhaustive = "--no-exhaustive" not in sys.argv  # every screened candidate exact: minutes per object
     objects = SHIPPED[:2] if quick else SHIPPED
+    if "--objects" in sys.argv:  # a comma-separated list: names or mesh paths
+        objects = sys.argv[sys.argv.index("--objects") + 1].split(",")
     from handpose import inputs
 
     defaults = (

@@ -136,6 +136,8 @@ class Tolerances:
         ray_start_hull: [object sizes] depth inside the hull at which a planner's ray starts.
         ray_start_mesh: [object sizes] depth inside the real mesh at which a planner's ray
             starts (deeper than on the hull: a mesh's facets are less exact).
+        idle_force: [Mg] a planned contact force below which the planner's balanced moves
+            take the contact's inward normal as its force direction (no direction to keep).
         sim_drift: [m] largest COM displacement from the start, at the end, of a simulated
             case that holds (:mod:`handpose.sim.run`; the check's criteria are absolute).
         sim_turn: [rad] largest rotation from the start, at the end, of a case that holds.
@@ -212,6 +214,7 @@ class Tolerances:
     exit_tie: float = 1e-6
     ray_start_hull: float = 1e-9
     ray_start_mesh: float = 1e-6
+    idle_force: float = 1e-6
     # sim/
     sim_drift: float = 0.002
     sim_turn: float = math.radians(2.0)

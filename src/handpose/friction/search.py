@@ -329,15 +329,16 @@ def least_costs(models: list[FrictionModel], U: np.ndarray) -> tuple[np.ndarray,
 
     Args:
         models: friction models of the grasps.
-        U: (D, 3) unit push directions.
+        U: (D, 3) unit push directions, or (n, D, 3): each model's own.
 
     Returns:
         (cost (n,) [N^2], inf where no direction holds; u (n, 3), the best direction).
     """
-    U = np.atleast_2d(np.asarray(U, dtype=float))
+    U = _directions(U)
     V = cost_matrix(models, U)
     j = np.argmin(V, axis=1) if len(models) else np.zeros(0, dtype=np.int64)
-    return V[np.arange(len(models)), j], U[j]
+    best = U[np.arange(len(models)), j] if U.ndim == 3 else U[j]
+    return V[np.arange(len(models)), j], best
 
 
 def cost_matrix(models: list[FrictionModel], U: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -345,7 +346,7 @@ def cost_matrix(models: list[FrictionModel], U: np.ndarray, mask: np.ndarray | N
 
     Args:
         models: friction models of the grasps.
-        U: (D, 3) unit push directions.
+        U: (D, 3) unit push directions, or (n, D, 3): each model's own.
         mask: (n, D) bool, the pairs to solve (the others are inf); None: all.
     """
     return _cost_matrix(models, U, rest_only=False, mask=mask)
@@ -369,17 +370,28 @@ def push_free_costs(models: list[FrictionModel], U: np.ndarray) -> np.ndarray:
 
     Args:
         models: friction models of the grasps.
-        U: (D, 3) unit push directions.
+        U: (D, 3) unit push directions, or (n, D, 3): each model's own.
     """
     return _cost_matrix(models, U, rest_only=True, mask=None)
+
+
+def _directions(U: np.ndarray) -> np.ndarray:
+    """Push directions as given: (D, 3) shared by every model, or (n, D, 3) one set per model."""
+    U = np.asarray(U, dtype=float)
+    return U if U.ndim == 3 else np.atleast_2d(U)
 
 
 def _cost_matrix(
     models: list[FrictionModel], U: np.ndarray, rest_only: bool, mask: np.ndarray | None
 ) -> np.ndarray:
     """:func:`cost_matrix` (every row) or :func:`push_free_costs` (the rest state's rows only)."""
-    U = np.atleast_2d(np.asarray(U, dtype=float))
-    D = len(U)
+    U = _directions(U)
+    D = U.shape[-2]
+    own = U.ndim == 3
+
+    def at(i: int) -> np.ndarray:  # model i's directions
+        return U[i] if own else U
+
     out = np.full((len(models), D), math.inf)
     programs = [m.program for m in models]
     groups: dict[tuple[Any, ...], list[int]] = {}
@@ -391,12 +403,12 @@ def _cost_matrix(
         if rest_only:
             r = [programs[i].rows.rest for i in idx]
             H = np.concatenate(
-                [U @ programs[i].rows.Su[:n].T + programs[i].rows.s0[:n] for i, n in zip(idx, r)]
+                [at(i) @ programs[i].rows.Su[:n].T + programs[i].rows.s0[:n] for i, n in zip(idx, r)]
             )
         else:
-            H = np.concatenate([programs[i].rows.h(U) for i in idx])
-        V = np.concatenate([programs[i].base_cost(U) for i in idx])
-        allowed = np.concatenate([programs[i].allowed(U) for i in idx])
+            H = np.concatenate([programs[i].rows.h(at(i)) for i in idx])
+        V = np.concatenate([programs[i].base_cost(at(i)) for i in idx])
+        allowed = np.concatenate([programs[i].allowed(at(i)) for i in idx])
         if mask is not None:
             allowed &= np.asarray(mask, dtype=bool)[idx].ravel()
         feasible = socp.in_cones(H, dims) & allowed

@@ -55,6 +55,11 @@ class Surface:
         self.normals = np.asarray(obj.touched_normals)
         self.offsets = np.einsum("ij,ij->i", self.normals, self.vertices[self.faces[:, 0]])
         self.mesh = obj.hull if self.on_hull else trimesh.Trimesh(self.vertices, self.faces, process=False)
+        hull = obj.hull
+        self.hull_normals = np.asarray(hull.face_normals, dtype=float)
+        self.hull_offsets = np.einsum(
+            "ij,ij->i", self.hull_normals, np.asarray(hull.vertices)[np.asarray(hull.faces)[:, 0]]
+        )
 
     def sample(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(points (k, 3), their facets' normals (k, 3)), uniform over the area.
@@ -116,6 +121,31 @@ class Surface:
             j[block] = np.argmin(t, axis=1)
             tj[block] = t[np.arange(len(t)), j[block]]
         return p + tj[:, None] * d, self.normals[j]
+
+    def enter(self, p: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(entry points, their facets' outward normals) of the lines p + t d (d unit) into the hull.
+
+        Where a line meets the hull, the point at which it enters it moving along d (the
+        least t inside); NaN where it misses. A finger pushing along d on the object touches
+        there. In blocks of at most ``EXIT_BLOCK`` line-facet pairs, like :meth:`exit`.
+        """
+        points, normals = np.full_like(p, np.nan), np.full_like(p, np.nan)
+        rows = max(1, EXIT_BLOCK // len(self.hull_normals))
+        for start in range(0, len(p), rows):
+            block = slice(start, start + rows)
+            rate = d[block] @ self.hull_normals.T  # (rows, F)
+            room = self.hull_offsets[None] - p[block] @ self.hull_normals.T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = room / rate
+            t_in = np.where(rate < -tol.ray_exit, t, -np.inf)  # facets the line crosses inwards ...
+            t_out = np.where(rate > tol.ray_exit, t, np.inf)  # ... and outwards
+            j = np.argmax(t_in, axis=1)
+            first = t_in[np.arange(len(t)), j]
+            hit = np.isfinite(first) & (first <= t_out.min(axis=1))
+            rows_hit = np.arange(start, start + len(t))[hit]
+            points[rows_hit] = p[rows_hit] + first[hit, None] * d[rows_hit]
+            normals[rows_hit] = self.hull_normals[j[hit]]
+        return points, normals
 
     def _exit_mesh(self, p: np.ndarray, d: np.ndarray, least: float) -> tuple[np.ndarray, np.ndarray]:
         """Ray exits through the real mesh, counting the closed pieces the ray is inside.

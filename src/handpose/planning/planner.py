@@ -101,10 +101,15 @@ __all__ = [
 ]
 COARSE_DIRECTIONS = 64  # postures of the screen
 RANDOM_SHARE = 0.3  # fully random triples among the first samples ...
-CLUSTER_SHARE = 0.2  # ... three fingers on one side (resting on them) ...; the rest oppose
+CLUSTER_SHARE = 0.2  # ... three fingers on one side (resting on them) ...
+BALANCED_SHARE = 0.2  # ... sets in equilibrium without a squeeze (see _balanced) ...; the rest oppose
+BALANCE_SHARE = (0.2, 0.7)  # [Mg] the first force of a balanced sample, uniform within
+BALANCED_TRIES = 8  # rounds of balanced tries at most (each tries 10x the sets still missing)
 LOCAL_SEEDS = 6  # best exact candidates refined locally ...
 LOCAL_SHARE = 0.3  # ... with this share of the candidate budget ...
 LOCAL_STEPS = (0.1, 0.04, 0.015)  # [object sizes] ... in rounds moving the contacts this far ...
+REBALANCED_SHARE = 0.5  # ... half of them keeping the seed's balance (see _rebalanced) ...
+REBALANCED_TRIES = 4  # ... from this many tries each ...
 LOCAL_DIRECTIONS = 16  # ... each move screened at this many postures ...
 LOCAL_CAP = 0.35  # [rad] ... within this angle of its seed's optimal posture (a move shifts it little)
 BOUND_SCREEN = True  # the push-free bound before the pushed screen (False: every candidate pushed)
@@ -247,6 +252,7 @@ class _Sampled:
     too_small: int = 0
     too_large: int = 0
     widths: list[np.ndarray] = field(default_factory=list)  # of every opposed sample [m]
+    postures: list[np.ndarray] = field(default_factory=list)  # the balanced samples' postures u
 
 
 def plan(
@@ -339,6 +345,7 @@ class Planner:
         self.rng = np.random.default_rng(self.seed)
         self.table = Candidates()
         self.sampled = _Sampled()
+        self.balanced = range(0)  # the balanced samples among the first (see sample)
         self.solutions: dict[int, Solution] = {}  # row -> the pipeline's solution (the hand's once realized)
         self.counts = dict.fromkeys(("sampled", "exact", "checked", "held"), 0)
         self.notes: list[str] = []
@@ -358,7 +365,7 @@ class Planner:
             return self.unsampled()
         t = time.perf_counter()
         self.timings["exact"] = 0.0
-        rows = self.screen(points, 0)
+        rows = self.screen_first(points)
         self.optimize(rows, self.exact_budget(0))
         self.refine(first)
         self.timings["screen"] = time.perf_counter() - t - self.timings["exact"]
@@ -386,6 +393,16 @@ class Planner:
         cone = math.atan(self.mu / self.margin)
         _random(self.surface, int(RANDOM_SHARE * first), self.rng, self.sampled)
         _clustered(self.surface, int(CLUSTER_SHARE * first), self.rng, spread, self.sampled)
+        start = len(self.sampled.points)
+        wanted = start + int(BALANCED_SHARE * first)
+        for _ in range(BALANCED_TRIES):  # most tries have no balance: about one in ten is kept
+            missing = wanted - len(self.sampled.points)
+            if missing <= 0:
+                break
+            _balanced(self.surface, self.obj.com, 10 * missing, self.rng, cone, reach, self.sampled)
+        del self.sampled.points[wanted:]
+        del self.sampled.postures[wanted - start :]
+        self.balanced = range(start, len(self.sampled.points))
         attempts = 0
         while len(self.sampled.points) < first and attempts < 20:  # the aperture rejects some
             k = 2 * (first - len(self.sampled.points))
@@ -404,8 +421,9 @@ class Planner:
     def screen(self, points: np.ndarray, round_: int, U: np.ndarray | None = None) -> range:
         """Screen contact sets in chunks of ``SCREEN_CHUNK``; append those with a grasp to the table.
 
-        At the postures U (None: ``COARSE_DIRECTIONS`` over the sphere). A chunk's grasps
-        and models are dropped once its costs are known (memory is bounded by the chunk).
+        At the postures U: (D, 3) for every set, (n, D, 3) one set of postures per contact
+        set, None: ``COARSE_DIRECTIONS`` over the sphere. A chunk's grasps and models are
+        dropped once its costs are known (memory is bounded by the chunk).
         """
         from handpose.friction.directions import fibonacci_sphere
 
@@ -417,9 +435,28 @@ class Planner:
             self.counts["sampled"] += len(chunk)
             kept, positions, models = self.models(chunk)
             if models:
-                costs, bound = self.screen_costs(models, U, round_)
+                at = U if U.ndim == 2 else U[start : start + SCREEN_CHUNK][kept]
+                costs, bound = self.screen_costs(models, at, round_)
                 self.table.extend(chunk[kept], positions, costs, round_, bound)
         return range(first, len(self.table))
+
+    def screen_first(self, points: np.ndarray) -> range:
+        """Screen the first samples: at the coarse postures, the balanced ones also around their own."""
+        from handpose.friction.directions import fibonacci_sphere
+
+        lo, hi = self.balanced.start, min(self.balanced.stop, len(points))
+        plain = self.screen(np.concatenate([points[:lo], points[hi:]]), 0)
+        if hi <= lo:
+            return plain
+        coarse = fibonacci_sphere(COARSE_DIRECTIONS)
+        own = np.array(
+            [
+                np.concatenate([coarse, cap_directions(u, LOCAL_DIRECTIONS, LOCAL_CAP)])
+                for u in self.sampled.postures[: hi - lo]
+            ]
+        )
+        balanced = self.screen(points[lo:hi], 0, own)
+        return range(plain.start, balanced.stop)
 
     def exact_budget(self, round_: int) -> int:
         """Exact optimizations of a round's own candidates at most (round 0: the first screen)."""
@@ -471,7 +508,9 @@ class Planner:
             first = order[:wave]
             mask = np.zeros(B.shape, dtype=bool)
             mask[first, np.argmin(B[first], axis=1)] = True
-            upper = friction_search.cost_matrix([models[i] for i in first], U, mask[first]).min(axis=1)
+            upper = friction_search.cost_matrix([models[i] for i in first], _rows(U, first), mask[first]).min(
+                axis=1
+            )
             c = kth(np.concatenate([known, upper[np.isfinite(upper)]]))
         for start in range(0, len(order), wave):
             take = order[start : start + wave]
@@ -479,7 +518,7 @@ class Planner:
             if not len(take):
                 break  # least bound first: the rest are above c too
             mask = B[take] <= c * (1 + tol.screen_bound)
-            costs = friction_search.cost_matrix([models[i] for i in take], U, mask).min(axis=1)
+            costs = friction_search.cost_matrix([models[i] for i in take], _rows(U, take), mask).min(axis=1)
             screened[take] = np.where(costs <= c, costs, math.nan)  # above c: never optimized
             known = np.concatenate([known, costs[costs <= c]])
             c = min(c, kth(known))
@@ -579,14 +618,37 @@ class Planner:
                 return
             if per_round <= 0:
                 return
-            seeds = [np.asarray(self.solutions[k].contacts.positions) for k in best]
-            moved = _local(seeds, per_round, self.rng, step * self.obj.size)
             first_row = len(self.table)
             for j, k in enumerate(best):  # each seed's moves screened around its optimal posture
+                quota = per_round // len(best) + (j < per_round % len(best))
+                moved = self.moves(k, quota, step * self.obj.size)
                 u = np.asarray(self.solutions[k].posture.push_direction, dtype=float)
-                self.screen(moved[j :: len(best)], r + 1, cap_directions(u, LOCAL_DIRECTIONS, LOCAL_CAP))
+                self.screen(moved, r + 1, cap_directions(u, LOCAL_DIRECTIONS, LOCAL_CAP))
             rows = range(first_row, len(self.table))
             self.optimize(rows, self.exact_budget(r + 1))
+
+    def moves(self, k: int, count: int, step: float) -> np.ndarray:
+        """(count, 3, 3) local moves of row k's grasp by ~step [m]: balanced ones first, then Gaussian.
+
+        ``REBALANCED_SHARE`` of them keep the seed's balance (:func:`_rebalanced`, from
+        ``REBALANCED_TRIES`` tries each), the rest move every contact at random
+        (:func:`_local`).
+        """
+        sol = self.solutions[k]
+        want = int(round(REBALANCED_SHARE * count))
+        moved = np.empty((0, 3, 3))
+        if want and sol.posture.forces is not None:
+            seed = (
+                np.asarray(sol.contacts.positions, dtype=float),
+                np.asarray(sol.posture.forces, dtype=float) / (self.obj.mass * self.g),
+                np.asarray(sol.posture.push_direction, dtype=float),
+            )
+            cone = math.atan(self.mu / self.margin)
+            moved = _rebalanced(
+                self.surface, self.obj.com, seed, REBALANCED_TRIES * want, self.rng, step, cone
+            )[:want]
+        rest = _local([np.asarray(sol.contacts.positions)], count - len(moved), self.rng, step)
+        return np.concatenate([moved, rest])
 
     def seeds(self) -> list[int]:
         """The rows of the best exact candidates, none the hand is known not to hold.
@@ -736,6 +798,11 @@ class Planner:
 
 
 # ---- the screen's contacts ----
+def _rows(U: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The postures of some candidates: U itself when shared (D, 3), else their rows of (n, D, 3)."""
+    return U if U.ndim == 2 else U[rows]
+
+
 def _contact_set(
     obj: RigidObject,
     requested: np.ndarray,
@@ -833,6 +900,127 @@ def _opposed(
             continue
         half = 0.5 * spacing[i] * t[i]
         out.points.append(np.array([p[i], q[i] + half, q[i] - half]))
+
+
+def _balanced(
+    surface: Surface,
+    com: np.ndarray,
+    k: int,
+    rng: np.random.Generator,
+    cone: float,
+    reach: Reach | None,
+    out: _Sampled,
+) -> None:
+    """Contact sets that hold the object against gravity at some posture, without squeezing (tries k).
+
+    Two contacts p1, p2 on the surface (uniform over the area; with a hand, p2 beside p1
+    at a spacing the fingers take) push along directions d1, d2 within their friction
+    cones, with forces a d1 and b d2 (a uniform in (0, 1) Mg), at a posture u drawn in
+    the hemisphere p1 can push towards; the third contact balances them
+    (:func:`_third_contact`). Such a set is in equilibrium without the pushes: it rests on
+    the fingers (two on one face and one on a neighbouring face of a box, a corner, a
+    cradle), a kind of grasp rare among uniform-random triples (the balance is two
+    equations on the contacts) and cheap when it exists (no squeeze). With a hand, kept
+    only where the thumb-to-fingers width fits.
+    """
+    p1, n1 = surface.sample(rng, k)
+    if reach is not None:
+        spacing = rng.uniform(*reach.spacing, size=k)
+        beside = surface.project(p1 + spacing[:, None] * _tangent(n1, rng))
+        p2, n2 = beside.positions, beside.normals
+    else:
+        p2, n2 = surface.sample(rng, k)
+    u = rng.normal(size=(k, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    u = np.where((np.einsum("ij,ij->i", u, n1) > 0)[:, None], -u, u)  # towards where p1 pushes
+    d1 = _tilt(-n1, cone * rng.random(k) ** 2, rng)
+    d2 = _tilt(-n2, cone * rng.random(k) ** 2, rng)
+    p3, ok = _third_contact(surface, com, p1, d1, p2, d2, u, rng.uniform(*BALANCE_SHARE, size=k), cone)
+    if reach is not None:
+        with np.errstate(invalid="ignore"):
+            width = np.linalg.norm(p3 - 0.5 * (p1 + p2), axis=1)
+            ok &= (width >= reach.width[0]) & (width <= reach.width[1])
+    out.points.extend(np.stack([p3, p1, p2], axis=1)[ok])
+    out.postures.extend(u[ok])
+
+
+def _third_contact(
+    surface: Surface,
+    com: np.ndarray,
+    p1: np.ndarray,
+    d1: np.ndarray,
+    p2: np.ndarray,
+    d2: np.ndarray,
+    u: np.ndarray,
+    a: np.ndarray,
+    cone: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(p3 (k, 3), ok (k,)): the contact whose force balances gravity with the forces a d1, b d2.
+
+    In units of Mg, at the posture u (the contacts push the object along u in all): the
+    third force is ``f3 = u - a d1 - b d2`` and its moment about the COM
+    ``m3 = -(a c1 + b c2)``, ``c = (p - com) x d``. A line of action with that moment
+    exists when ``m3 . f3 = 0``; since ``c1 . d1 = c2 . d2 = 0`` this is linear in b given
+    a. The third contact is where that line enters the hull (:meth:`Surface.enter`); ok
+    where b > 0 and f3 lies within the friction cone (half-angle ``cone``) there.
+    """
+    c1, c2 = np.cross(p1 - com, d1), np.cross(p2 - com, d2)
+    mixed = np.einsum("ij,ij->i", c1, d2) + np.einsum("ij,ij->i", c2, d1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        b = -a * np.einsum("ij,ij->i", c1, u) / (np.einsum("ij,ij->i", c2, u) - a * mixed)
+        f3 = u - a[:, None] * d1 - b[:, None] * d2
+        m3 = -(a[:, None] * c1 + b[:, None] * c2)
+        size = np.linalg.norm(f3, axis=1, keepdims=True)
+        e = f3 / size
+        line = com + np.cross(e, m3) / size  # the line's point nearest the COM
+    ok = np.isfinite(b) & (b > 0) & np.isfinite(line).all(axis=1)
+    p3, n3 = np.full_like(p1, np.nan), np.full_like(p1, np.nan)
+    p3[ok], n3[ok] = surface.enter(line[ok], e[ok])
+    with np.errstate(invalid="ignore"):
+        ok &= np.einsum("ij,ij->i", e, -n3) >= math.cos(cone)  # NaN (a miss) compares False
+    return p3, ok
+
+
+def _rebalanced(
+    surface: Surface,
+    com: np.ndarray,
+    seed: tuple[np.ndarray, np.ndarray, np.ndarray],
+    k: int,
+    rng: np.random.Generator,
+    step: float,
+    cone: float,
+) -> np.ndarray:
+    """(m, 3, 3), m <= k: moves of one seed that keep its balance (tries k).
+
+    The seed is (positions (3, 3) [m], forces (3, 3) [Mg], posture u (3,)). Two of its
+    contacts (the third drawn at random) move by ~step [m] along the surface, their force
+    directions, the first's magnitude and the posture turn by ~step / size; the third
+    contact is put where it balances them (:func:`_third_contact`). A Gaussian move of all
+    three breaks the balance of a grasp that rests on the fingers (two equations on the
+    contacts) and rarely holds; these moves stay on it.
+    """
+    P, F, u0 = seed
+    j = rng.integers(0, 3, size=k)
+    i1, i2 = (j + 1) % 3, (j + 2) % 3
+    moved = surface.project(
+        (np.stack([P[i1], P[i2]], axis=1) + rng.normal(scale=step / math.sqrt(3), size=(k, 2, 3))).reshape(
+            -1, 3
+        )
+    )
+    q = moved.positions.reshape(k, 2, 3)
+    size = np.linalg.norm(F, axis=1)
+    fallback = surface.project(P).normals  # a contact without force: along its normal
+    D = np.where(size[:, None] > tol.idle_force, F / np.maximum(size, tol.idle_force)[:, None], -fallback)
+    angle = step / surface.size
+    d1 = _tilt(D[i1], np.abs(rng.normal(scale=angle, size=k)), rng)
+    d2 = _tilt(D[i2], np.abs(rng.normal(scale=angle, size=k)), rng)
+    u = _tilt(np.repeat(u0[None], k, axis=0), np.abs(rng.normal(scale=angle, size=k)), rng)
+    a = size[i1] * np.exp(rng.normal(scale=angle, size=k))
+    p3, ok = _third_contact(surface, com, q[:, 0], d1, q[:, 1], d2, u, a, cone)
+    out = np.empty((k, 3, 3))
+    rows = np.arange(k)
+    out[rows, j], out[rows, i1], out[rows, i2] = p3, q[:, 0], q[:, 1]
+    return out[ok]
 
 
 def _random(surface: Surface, k: int, rng: np.random.Generator, out: _Sampled) -> None:
