@@ -195,3 +195,28 @@ def test_the_push_free_cost_bounds_the_pushed_one_at_every_posture(name):
     # a mask solves the chosen pairs only, the others inf
     mask = rng.random(pushed.shape) < 0.3
     np.testing.assert_allclose(cost_matrix(models, U, mask), np.where(mask, pushed, np.inf), rtol=1e-9)
+
+
+def test_each_model_may_have_its_own_postures():
+    """U (n, D, 3): each model at its own directions, the same costs as one model at a time."""
+    from handpose.friction.search import cost_matrix, least_costs, push_free_costs
+    from handpose.geometry.surface import Surface
+
+    obj = load_object("box")
+    rng = np.random.default_rng(3)
+    points, _ = Surface(obj).sample(rng, 3 * 12)
+    models = []
+    for p in points.reshape(12, 3, 3):
+        try:
+            models.append(FrictionModel(build_grasp(obj, project_contacts(obj, p)), 0.5, 9.81, push=0.3))
+        except HandposeError:
+            continue
+    U = rng.normal(size=(len(models), 20, 3))
+    U /= np.linalg.norm(U, axis=2, keepdims=True)
+    for costs in (cost_matrix, push_free_costs):
+        one_by_one = np.vstack([costs([m], U[i]) for i, m in enumerate(models)])
+        np.testing.assert_allclose(costs(models, U), one_by_one, rtol=1e-9)
+    least, best = least_costs(models, U)
+    j = np.argmin(cost_matrix(models, U), axis=1)
+    np.testing.assert_array_equal(best, U[np.arange(len(models)), j])
+    assert np.isfinite(least).sum() >= 1

@@ -110,3 +110,17 @@ def test_rays_are_cast_in_blocks_with_the_answer_of_one(monkeypatch):
     blocked = surface.exit(p, -n)
     np.testing.assert_allclose(blocked[0], whole[0], rtol=0, atol=1e-15)
     np.testing.assert_array_equal(blocked[1], whole[1])
+
+
+def test_lines_enter_the_hull_where_a_finger_pushing_along_them_touches():
+    """Lines through the box along its axes enter at the faces they point away from; a miss is NaN."""
+    from handpose.geometry.objects import load_object
+    from handpose.geometry.surface import Surface
+
+    surface = Surface(load_object("box"))  # 60 x 80 x 100 mm about the origin
+    p = np.array([[0.0, 0.0, 0.0], [0.0, 0.01, 0.0], [0.5, 0.5, 0.0]])
+    d = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 0.0, 1.0]])
+    points, normals = surface.enter(p, d)
+    assert np.allclose(points[:2], [[-0.03, 0.0, 0.0], [0.0, 0.01, 0.05]])
+    assert np.allclose(normals[:2], [[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    assert np.isnan(points[2]).all() and np.isnan(normals[2]).all()

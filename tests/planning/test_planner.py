@@ -460,7 +460,8 @@ def test_the_candidate_table_orders_what_is_left_to_do():
 
 
 def test_the_screen_sees_each_candidate_once_and_refines_around_the_optimum(monkeypatch):
-    """The first samples at 64 postures over the sphere; each refinement move once, at 16 around its seed."""
+    """The first samples at 64 postures over the sphere (the balanced ones also at 16 around their
+    own posture); each refinement move once, at 16 around its seed."""
     import handpose.friction.search as friction
     from handpose.planning.planner import COARSE_DIRECTIONS, LOCAL_DIRECTIONS
 
@@ -468,13 +469,16 @@ def test_the_screen_sees_each_candidate_once_and_refines_around_the_optimum(monk
     real = friction.push_free_costs
 
     def spy(models, U):
-        calls.append((len(models), len(U)))
+        U = np.asarray(U)
+        calls.append((len(models), U.shape[-2], U.ndim == 3))
         return real(models, U)
 
     monkeypatch.setattr(friction, "push_free_costs", spy)
     result = plan(Scene(object="box"), top=2, candidates=200)
-    assert calls[0][1] == COARSE_DIRECTIONS and all(d == LOCAL_DIRECTIONS for _, d in calls[1:])
-    assert sum(n for n, _ in calls) == len(result.screened[1]) <= result.stages["sampled"] == 200
+    assert calls[0][1:] == (COARSE_DIRECTIONS, False)  # shared by the first samples
+    assert calls[1][1:] == (COARSE_DIRECTIONS + LOCAL_DIRECTIONS, True)  # each balanced sample its own
+    assert all(d == LOCAL_DIRECTIONS and not own for _, d, own in calls[2:])
+    assert sum(n for n, _, _ in calls) == len(result.screened[1]) <= result.stages["sampled"] == 200
 
 
 def test_the_hand_is_put_on_few_candidates(egg_plan):
@@ -523,3 +527,62 @@ def test_the_push_free_bound_changes_no_grasp(monkeypatch, name, hand, candidate
     skipped = np.isnan(bounded.screened[1])
     assert skipped.sum() >= 0.1 * len(skipped) and not np.isnan(full.screened[1]).any()
     np.testing.assert_allclose(bounded.screened[1][~skipped], full.screened[1][~skipped], rtol=1e-9)
+
+
+def _random_search_best(obj, scene, n: int, seed: int) -> float:
+    """The least exact cost of a plain uniform-random search (bench/bench_plan.py's), n triples."""
+    from handpose.friction.directions import fibonacci_sphere
+    from handpose.friction.model import FrictionModel
+    from handpose.friction.search import least_costs, optimize_posture
+    from handpose.geometry.surface import Surface
+    from handpose.pipeline import planning_margins
+    from handpose.planning.planner import COARSE_DIRECTIONS, EXACT_WITHIN, candidate_grasp
+
+    g = float(scene.gravity)
+    margin, fn, push = planning_margins(scene, obj.mass * g)
+    points, _ = Surface(obj).sample(np.random.default_rng(seed), 3 * n)
+    grasps = [x for x in (candidate_grasp(obj, p) for p in points.reshape(n, 3, 3)) if x is not None]
+    models = [FrictionModel(x, scene.mu, g, margin=margin, min_normal=fn, push=push) for x in grasps]
+    screened, _ = least_costs(models, fibonacci_sphere(COARSE_DIRECTIONS))
+    best = math.inf
+    for k in np.argsort(screened, kind="stable"):
+        if not math.isfinite(screened[k]) or screened[k] > EXACT_WITHIN * best:
+            break
+        found = optimize_posture(models[k])
+        if found.feasible:
+            best = min(best, found.cost)
+    return best
+
+
+def test_the_box_plan_is_no_worse_than_a_random_search_of_its_size():
+    """Issue 18: the box's cheapest grasps rest on the fingers (two on one face, one on a neighbour).
+
+    Rare among uniform-random triples (the balance is two equations on the contacts), the
+    planner's opposed samples never made one: its top-1 was 11.85 N^2, 1.85 x the best of
+    400 random triples (seed 1: 6.41 N^2). The balanced samples and the moves that keep
+    their balance find them.
+    """
+    scene = Scene(object="box", hand="none", mu=0.5)
+    result = plan(scene, top=1)
+    random_best = _random_search_best(result.object, result.scene, 400, seed=1)
+    assert result.grasps[0].posture.cost <= 1.01 * random_best
+
+
+def test_balanced_samples_hold_without_the_pushes_at_their_posture():
+    """Each balanced sample is an equilibrium: its push-free program at its own posture is feasible."""
+    from handpose.friction.model import FrictionModel
+    from handpose.friction.search import push_free_costs
+    from handpose.geometry.objects import load_object
+    from handpose.geometry.surface import Surface
+    from handpose.planning.planner import _balanced, _Sampled, candidate_grasp
+
+    obj = load_object("box")
+    surface, out = Surface(obj), _Sampled()
+    cone = math.atan(0.5 / 1.75)
+    _balanced(surface, obj.com, 400, np.random.default_rng(0), cone, None, out)
+    assert 10 <= len(out.points) == len(out.postures) < 400  # about one try in ten balances
+    grasps = [candidate_grasp(obj, p) for p in out.points]
+    assert all(x is not None for x in grasps)
+    models = [FrictionModel(x, 0.5, 9.81, margin=1.75) for x in grasps]
+    costs = push_free_costs(models, np.array(out.postures)[:, None, :])
+    assert np.isfinite(costs).all()

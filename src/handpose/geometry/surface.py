@@ -141,7 +141,8 @@ class Surface:
             t_out = np.where(rate > tol.ray_exit, t, np.inf)  # ... and outwards
             j = np.argmax(t_in, axis=1)
             first = t_in[np.arange(len(t)), j]
-            hit = np.isfinite(first) & (first <= t_out.min(axis=1))
+            parallel_outside = ((np.abs(rate) <= tol.ray_exit) & (room < 0)).any(axis=1)  # never inside
+            hit = np.isfinite(first) & (first <= t_out.min(axis=1)) & ~parallel_outside
             rows_hit = np.arange(start, start + len(t))[hit]
             points[rows_hit] = p[rows_hit] + first[hit, None] * d[rows_hit]
             normals[rows_hit] = self.hull_normals[j[hit]]

@@ -14,6 +14,12 @@ runs the stages on one table of candidates (:class:`Candidates`):
    the spacing ranges come from the hand model (:func:`handpose.hand.reach.hand_reach`),
    not from constants. Without a hand: the same opposition with a spacing relative to the
    object's size, and a share of fully random triples (point fingers need no opposition).
+   Both: a share of *balanced* sets (:func:`_balanced`), in equilibrium against gravity at
+   a drawn posture without any squeeze (two contacts and their forces drawn, the third put
+   where its force balances them): the grasps that rest on the fingers (two on one face of
+   a box and one on a neighbouring face), the cheapest where they hold the pushes, and too
+   rare among random triples to be found by them (the balance is two equations on the
+   contacts). Each is screened at its own posture too.
 2. **Screen** every candidate at once: the contacts projected in one batched query
    (:meth:`handpose.geometry.surface.Surface.project`), then the least cost over a coarse
    set of postures, one batched cone program for all
@@ -32,7 +38,9 @@ runs the stages on one table of candidates (:class:`Candidates`):
    is an upper bound of each candidate's optimum, a few per cent above it), at most a
    budget of them.
 4. **Refine around the best**: in rounds of ever smaller moves, the best exact candidates
-   are perturbed locally; only the new candidates are screened and optimized exactly.
+   are perturbed locally, half of the moves keeping the seed's balance (two contacts, their
+   forces and the posture moved, the third put where it balances them: :func:`_rebalanced`),
+   the rest Gaussian; only the new candidates are screened and optimized exactly.
 5. **Realize**: the hand is put on the exactly ranked candidates (IK, joint torques,
    torque-limited posture: :func:`handpose.pipeline.add_hand`, so each grasp is what
    ``handpose solve`` of its contacts gives), best first, until ``top`` of them hold with
