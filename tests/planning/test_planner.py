@@ -460,8 +460,10 @@ def test_the_candidate_table_orders_what_is_left_to_do():
 
 
 def test_the_screen_sees_each_candidate_once_and_refines_around_the_optimum(monkeypatch):
-    """The first samples at 64 postures over the sphere (the balanced ones also at 16 around their
-    own posture); each refinement move once, at 16 around its seed."""
+    """The first samples at 64 postures over the sphere; each refinement move once, at 16 around its seed.
+
+    The balanced samples at the 64 and at 16 around their own posture.
+    """
     import handpose.friction.search as friction
     from handpose.planning.planner import COARSE_DIRECTIONS, LOCAL_DIRECTIONS
 
