@@ -1,8 +1,8 @@
 """Benchmark grasp planning: speed per stage and quality against exhaustive and random search.
 
 Run: ``make bench`` or ``.venv/bin/python bench/bench_plan.py [--quick] [--no-exhaustive] [--hand
-NAME] [--objects A,B]``. On the shipped objects, with the pipeline's defaults (mu 0.5, S = 1.75, FN = 0,
-pushes 0.3 Mg), it prints
+NAME] [--objects A,B] [--seed N]``. On the shipped objects, with the pipeline's defaults (mu 0.5,
+S = 1.75, FN = 0, pushes 0.3 Mg; the plan at seed N, default the planner's), it prints
 
 0. with ``--speed [PYBULLET_DATA]``: the plan against one solve of the same scene (the
    plan's top-1 contacts), with the Allegro hand and without, in one warm process (each
@@ -186,6 +186,7 @@ def main() -> None:
     head = f"{'object':<9} {'hand':<14} {'total':>7} {'screen':>12} {'exact':>11} {'realize':>11}"
     print(head + f"  {'top-1 V':>9} {'exhaustive':>10} {'random 10x':>10}")
     worst_exh, worst_rand = 0.0, 0.0
+    seed = int(sys.argv[sys.argv.index("--seed") + 1]) if "--seed" in sys.argv else None  # the plan's
     hands = ("none", "allegro_right")
     if "--hand" in sys.argv:
         hands = (sys.argv[sys.argv.index("--hand") + 1],)
@@ -193,7 +194,7 @@ def main() -> None:
         for hand in hands:
             scene = Scene(object=name, hand=hand, mu=MU)
             t = time.perf_counter()
-            result = plan(scene)
+            result = plan(scene, seed=seed)
             total = time.perf_counter() - t
             tm, st = result.timings, result.stages
             top1 = result.grasps[0].posture.cost if result.grasps else math.inf
