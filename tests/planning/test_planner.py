@@ -588,3 +588,30 @@ def test_balanced_samples_hold_without_the_pushes_at_their_posture():
     models = [FrictionModel(x, 0.5, 9.81, margin=1.75) for x in grasps]
     costs = push_free_costs(models, np.array(out.postures)[:, None, :])
     assert np.isfinite(costs).all()
+
+
+def test_balanced_samples_without_a_hand_include_cradles():
+    """Two contacts on one face of the box and the third on a neighbouring one: a cradle (issue 18)."""
+    from handpose.geometry.objects import load_object
+    from handpose.geometry.surface import Surface
+    from handpose.planning.planner import _balanced, _Sampled
+
+    obj = load_object("box")
+    surface, out = Surface(obj), _Sampled()
+    _balanced(surface, obj.com, 400, np.random.default_rng(0), math.atan(0.5 / 1.75), None, out)
+    normals = surface.project(np.array(out.points).reshape(-1, 3)).normals.reshape(-1, 3, 3)
+    n1, n2, n3 = normals[:, 1], normals[:, 2], normals[:, 0]  # p3 is the balancing one
+    same = np.einsum("ij,ij->i", n1, n2) > 0.99
+    across = np.abs(np.einsum("ij,ij->i", n3, n1)) < 0.01
+    assert (same & across).sum() >= 0.2 * len(out.points)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_box_plan_without_a_hand_beats_the_random_search(seed):
+    """The box without a hand: no worse than 4000 uniform-random triples (best 4.866 N^2; issue 18).
+
+    bench/bench_plan.py --no-exhaustive --hand none --objects box measures that best; the
+    plan found 6.16 / 6.01 at seeds 0 / 1 before the cradle samples.
+    """
+    result = plan(Scene(object="box", hand="none", mu=0.5), top=1, seed=seed)
+    assert result.grasps[0].posture.cost <= 4.866

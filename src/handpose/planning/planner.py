@@ -112,6 +112,8 @@ RANDOM_SHARE = 0.3  # fully random triples among the first samples ...
 CLUSTER_SHARE = 0.2  # ... three fingers on one side (resting on them) ...
 BALANCED_SHARE = 0.2  # ... sets in equilibrium without a squeeze (see _balanced) ...; the rest oppose
 BALANCE_SHARE = (0.2, 0.7)  # [Mg] the first force of a balanced sample, uniform within
+CRADLE_SHARE = 0.5  # ... half of them, without a hand, with the second contact on the first's face ...
+CRADLE_POOL = 8  # ... the farthest of this many points on it (see _cradles)
 BALANCED_TRIES = 8  # rounds of balanced tries at most (each tries 10x the sets still missing)
 LOCAL_SEEDS = 6  # best exact candidates refined locally ...
 LOCAL_SHARE = 0.3  # ... with this share of the candidate budget ...
@@ -944,13 +946,71 @@ def _balanced(
     u = np.where((np.einsum("ij,ij->i", u, n1) > 0)[:, None], -u, u)  # towards where p1 pushes
     d1 = _tilt(-n1, cone * rng.random(k) ** 2, rng)
     d2 = _tilt(-n2, cone * rng.random(k) ** 2, rng)
-    p3, ok = _third_contact(surface, com, p1, d1, p2, d2, u, rng.uniform(*BALANCE_SHARE, size=k), cone)
+    a = rng.uniform(*BALANCE_SHARE, size=k)
+    if reach is None:
+        _cradles(surface, com, p1, n1, p2, n2, d1, d2, u, a, rng, cone)
+    p3, ok = _third_contact(surface, com, p1, d1, p2, d2, u, a, cone)
     if reach is not None:
         with np.errstate(invalid="ignore"):
             width = np.linalg.norm(p3 - 0.5 * (p1 + p2), axis=1)
             ok &= (width >= reach.width[0]) & (width <= reach.width[1])
     out.points.extend(np.stack([p3, p1, p2], axis=1)[ok])
     out.postures.extend(u[ok])
+
+
+def _cradles(
+    surface: Surface,
+    com: np.ndarray,
+    p1: np.ndarray,
+    n1: np.ndarray,
+    p2: np.ndarray,
+    n2: np.ndarray,
+    d1: np.ndarray,
+    d2: np.ndarray,
+    u: np.ndarray,
+    a: np.ndarray,
+    rng: np.random.Generator,
+    cone: float,
+) -> None:
+    """Make ``CRADLE_SHARE`` of the balanced tries cradles (their arrays changed in place).
+
+    A cradle: p2 on p1's face away from it (the farthest of ``CRADLE_POOL`` points uniform
+    over the area whose normal is within ``cone`` of n1; rows without one are left), both
+    pushing it nearly straight in, and the third force f3 = c e3 along e3, a direction
+    across that face (a random tangent of n1 tilted by up to ``cone``): the third
+    contact sits on a neighbouring face and the object rests on the three. The moment
+    balance (:func:`_third_contact`) gives b = -a (c1 . e3) / (c2 . e3); c makes the
+    posture ``u = a d1 + b d2 + c e3`` a unit vector. Two equations on the contacts: rare
+    among uniform pairs, and the cheapest grasps of a box without a squeeze.
+    """
+    m = int(CRADLE_SHARE * len(p1))
+    if m <= 0:
+        return
+    q, nq = surface.sample(rng, m * CRADLE_POOL)
+    q, nq = q.reshape(m, CRADLE_POOL, 3), nq.reshape(m, CRADLE_POOL, 3)
+    rows = rng.choice(len(p1), size=m, replace=False)
+    parallel = np.einsum("ijk,ik->ij", nq, n1[rows]) >= math.cos(cone)
+    far = np.where(parallel, np.linalg.norm(q - p1[rows][:, None], axis=2), -1.0)
+    picked = np.flatnonzero(parallel.any(axis=1))
+    j = np.argmax(far[picked], axis=1)
+    rows = rows[picked]
+    p2[rows], n2[rows] = q[picked, j], nq[picked, j]
+    d2[rows] = _tilt(-n2[rows], cone * rng.random(len(rows)) ** 2, rng)
+    _, n3 = surface.sample(rng, len(rows) * CRADLE_POOL)
+    n3 = n3.reshape(len(rows), CRADLE_POOL, 3)
+    across = np.abs(np.einsum("ijk,ik->ij", n3, n1[rows])) <= math.sin(cone)
+    e3 = -n3[np.arange(len(rows)), np.argmax(across, axis=1)]  # the first across (none: any)
+    e3 = _tilt(e3, cone * rng.random(len(rows)) ** 2, rng)
+    c1 = np.cross(p1[rows] - com, d1[rows])
+    c2 = np.cross(p2[rows] - com, d2[rows])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        b = -a[rows] * np.einsum("ij,ij->i", c1, e3) / np.einsum("ij,ij->i", c2, e3)
+        w = a[rows, None] * d1[rows] + b[:, None] * d2[rows]
+        we = np.einsum("ij,ij->i", w, e3)
+        c = -we + np.sqrt(we**2 - np.einsum("ij,ij->i", w, w) + 1.0)
+        v = w + c[:, None] * e3
+    good = np.isfinite(v).all(axis=1) & (b > 0) & (c > 0)
+    u[rows[good]] = v[good] / np.linalg.norm(v[good], axis=1, keepdims=True)
 
 
 def _third_contact(
