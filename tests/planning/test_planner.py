@@ -387,7 +387,7 @@ def test_without_a_hand_the_hand_stages_are_not_evaluated(box_plan, tmp_path):
 
 
 def test_a_frictionless_plan_says_what_it_sampled_and_why_fewer(tmp_path):
-    """Mu 0: 280 of 400 sampled, the note says the rest refine around grasps that hold and none did.
+    """Mu 0: 340 of 400 sampled (280 first, then half the rest afresh since none held), and why fewer.
 
     The reason states what was measured (candidates, screened postures, mu, squeeze: a margin
     changes nothing at mu 0, so it is not named, as in a solve's reason) and gives no advice
@@ -397,18 +397,18 @@ def test_a_frictionless_plan_says_what_it_sampled_and_why_fewer(tmp_path):
     r = run_cli("plan", "--object", "box", "--mu", "0", *squeeze, "--json", "-")
     assert r.returncode == 3, r.stderr
     doc = json.loads(r.stdout)
-    assert doc["settings"]["candidates"] == 400 and doc["stages"]["sampled"] == 280
+    assert doc["settings"]["candidates"] == 400 and doc["stages"]["sampled"] == 340
     assert doc["notes"] == [
-        "120 of the 400 candidates were not sampled: the rest refine around the best grasps, and no "
+        "60 of the 400 candidates were not sampled: the rest refine around the best grasps, and no "
         "candidate holds the object at any screened posture"
     ]
     assert (
-        "none of the 280 candidate contact sets holds the object at any of the 64 screened postures "
+        "none of the 340 candidate contact sets holds the object at any of the 64 screened postures "
         "with mu 0 and squeeze 2.943 N: frictionless contacts push only along their normals" in doc["reason"]
     )
     assert "larger mu" not in doc["reason"] and "frictionless contacts push only" in doc["reason"]
     text = run_cli("plan", "--object", "box", "--mu", "0", *squeeze).stdout
-    assert "sampled 280 of 400 asked for" in text and "note      120 of the 400" in text
+    assert "sampled 340 of 400 asked for" in text and "note      60 of the 400" in text
 
 
 def test_with_a_hand_fewer_samples_are_explained(tmp_path):
@@ -421,6 +421,24 @@ def test_with_a_hand_fewer_samples_are_explained(tmp_path):
     assert note.startswith(f"{1000 - result.stages['sampled']} of the 1000 candidates were not sampled: ")
     assert "fingers' span" in note and "were not drawn" in note  # the first samples: too few fit
     assert "the rest refine around the best grasps, and the hand 'allegro_right' holds none" in note
+
+
+def test_a_first_sample_without_a_grasp_to_refine_samples_afresh():
+    """No grasp in the first sample to refine around: half the refinement's budget samples afresh.
+
+    (On pybullet's random object 028, where few contacts fit a fingertip, the first 700 held
+    no grasp the hand could realize at seed 0; sampled afresh, it is planned.) Frictionless,
+    nothing holds: the stage count shows the fresh samples; a plan whose first sample holds
+    a grasp is not changed (the box samples its 400).
+    """
+    from handpose.planning.planner import Planner
+
+    box = Planner(Scene(object="box", mu=0.5), seed=0)
+    assert box.run().stages["sampled"] == 400
+    frictionless = Planner(Scene(object="box", mu=0.0), seed=0)
+    first = frictionless.first_count()
+    result = frictionless.run()
+    assert result.stages["sampled"] == first + (400 - first) // 2 and not result.grasps
 
 
 def test_a_plan_with_no_grasp_says_that_it_wrote_no_page(tmp_path):

@@ -621,6 +621,10 @@ class Planner:
         rest = self.candidates - first
         if rest <= 0:
             return
+        if not self.seeds():  # nothing to refine around: half the refinement's budget samples afresh
+            fresh = self.fresh_sample(rest // 2)
+            rest -= len(fresh)
+            self.optimize(self.screen(fresh, 0), self.exact_budget(0))
         for r, step in enumerate(LOCAL_STEPS):
             per_round = rest // len(LOCAL_STEPS) + (r == 0) * (rest % len(LOCAL_STEPS))
             best = self.seeds()
@@ -637,6 +641,22 @@ class Planner:
                 self.screen(moved, r + 1, cap_directions(u, LOCAL_DIRECTIONS, LOCAL_CAP))
             rows = range(first_row, len(self.table))
             self.optimize(rows, self.exact_budget(r + 1))
+
+    def fresh_sample(self, count: int) -> np.ndarray:
+        """(k, 3, 3) more first samples (k <= count): random, then opposed, as :meth:`sample` draws them.
+
+        When the first sample holds no grasp to refine around (a real mesh where few
+        contacts fit a fingertip: pybullet's random object 028 at one seed in two).
+        """
+        fresh = _Sampled()
+        _random(self.surface, int(RANDOM_SHARE * count), self.rng, fresh)
+        cone = math.atan(self.mu / self.margin)
+        for _ in range(20):  # the aperture rejects some
+            if len(fresh.points) >= count:
+                break
+            k = 2 * (count - len(fresh.points))
+            _opposed(self.surface, k, self.rng, self.reach, self.obj.size, cone, fresh)
+        return np.array(fresh.points[:count]).reshape(-1, 3, 3)
 
     def moves(self, k: int, count: int, step: float) -> np.ndarray:
         """(count, 3, 3) local moves of row k's grasp by ~step [m]: balanced ones first, then Gaussian.
