@@ -215,7 +215,7 @@ def main() -> None:
                 f"  {top1:9.4f} {top1 / exh:10.4f} {top1 / rand:10.4f}   (exhaustive {t_exh:.0f} s)"
             )
     print(
-        f"worst ratios: top-1 / exhaustive best {worst_exh:.4f} (target 1), "
+        f"worst ratios: top-1 / exhaustive best {f'{worst_exh:.4f}' if exhaustive else 'n/a'} (target 1), "
         f"top-1 / random 10x {worst_rand:.4f} (<= 1)"
     )
 
