@@ -1,7 +1,7 @@
 """Benchmark grasp planning: speed per stage and quality against exhaustive and random search.
 
 Run: ``make bench`` or ``.venv/bin/python bench/bench_plan.py [--quick] [--no-exhaustive] [--hand
-NAME] [--objects A,B] [--seed N]``. On the shipped objects, with the pipeline's defaults (mu 0.5,
+NAME] [--objects A,B,PATH@SCALE] [--seed N]``. On the shipped objects, with the pipeline's defaults (mu 0.5,
 S = 1.75, FN = 0, pushes 0.3 Mg; the plan at seed N, default the planner's), it prints
 
 0. with ``--speed [PYBULLET_DATA]``: the plan against one solve of the same scene (the
@@ -58,7 +58,15 @@ def best_of(obj, scene, sets, exhaustive):
 
     g = float(scene.gravity)
     margin, fn, push = planning_margins(scene, obj.mass * g)
-    grasps = [x for x in (candidate_grasp(obj, p) for p in sets) if x is not None]
+    fits = None
+    if not obj.on_hull:  # on a real surface, as the planner: only where a fingertip fits
+        from handpose.geometry.surface import TipFit
+        from handpose.hand.reach import hand_reach
+        from handpose.planning.planner import POINT_FINGER_RADIUS
+
+        hand = scene.hand not in (None, "none")
+        fits = TipFit(obj, hand_reach(scene.hand).tip_radius if hand else POINT_FINGER_RADIUS)
+    grasps = [x for x in (candidate_grasp(obj, p, fits) for p in sets) if x is not None]
     models = [FrictionModel(gr, MU, g, margin=margin, min_normal=fn, push=push) for gr in grasps]
     screened, _ = least_costs(models, fibonacci_sphere(COARSE_DIRECTIONS))
     order = np.argsort(screened, kind="stable")
@@ -192,7 +200,8 @@ def main() -> None:
         hands = (sys.argv[sys.argv.index("--hand") + 1],)
     for name in objects:
         for hand in hands:
-            scene = Scene(object=name, hand=hand, mu=MU)
+            path, _, scale = name.partition("@")  # a mesh path may carry its scale: PATH@0.015
+            scene = Scene(object=path, scale=float(scale) if scale else None, hand=hand, mu=MU)
             t = time.perf_counter()
             result = plan(scene, seed=seed)
             total = time.perf_counter() - t
