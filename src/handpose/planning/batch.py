@@ -60,6 +60,7 @@ from handpose.inputs import DEFAULT_GRAVITY, DEFAULT_TIMEOUT
 
 TIMEOUT_GRACE = 0.25  # [s] a plan past its deadline has this long to stop itself before it is killed
 IN_FLIGHT_PER_WORKER = 2  # tasks submitted per worker at a time
+TEARDOWN_LIMIT = 20.0  # [s] after Ctrl-C, a batch whose Dask teardown has not ended by then exits 130
 STATUSES = ("ok", "load_error", "input_error", "no_grasp", "timeout", "error")
 INPUT_COLUMNS = ("path", "scale", "mass", "density")  # of a CSV list
 META_SETTINGS = b"handpose.settings"  # Parquet key-value metadata: the run's settings (JSON)
@@ -1025,6 +1026,7 @@ def _run_dask(
 ) -> None:
     cluster: Any = None
     client: Any = None
+    watchdog: threading.Timer | None = None
     try:
         if scheduler is None:
             n = workers or os.cpu_count() or 1
@@ -1082,13 +1084,35 @@ def _run_dask(
                 nxt = next(queue, None)
                 if nxt is not None:
                     submit(nxt)
+    except KeyboardInterrupt:  # Ctrl-C: the teardown below must not hang (Dask's once did)
+        watchdog = threading.Timer(TEARDOWN_LIMIT, _exit_interrupted)
+        watchdog.daemon = True
+        watchdog.start()
+        raise
     finally:
-        if cluster is not None:
-            cluster.kill_workers()  # first: nothing waits for a task to end
-        if client is not None:
-            client.close(timeout=5)
-        if cluster is not None:
-            cluster.close()
+        import logging
+
+        dask_log = logging.getLogger("distributed")
+        level = dask_log.level
+        dask_log.setLevel(logging.CRITICAL)  # the killed workers' closed comms are logged with tracebacks
+        try:
+            if cluster is not None:
+                cluster.kill_workers()  # first: nothing waits for a task to end
+            if client is not None:
+                client.close(timeout=5)
+            if cluster is not None:
+                cluster.close()
+        finally:
+            dask_log.setLevel(level)
+            if watchdog is not None:
+                watchdog.cancel()
+
+
+def _exit_interrupted() -> None:
+    """The batch's teardown has hung past ``TEARDOWN_LIMIT``: end the process (its workers are dead)."""
+    sys.stderr.write("error: interrupted\n")
+    sys.stderr.flush()
+    os._exit(130)
 
 
 def _assemble(tasks: list[Task], folder: Path, out: Path, settings: Settings) -> tuple[int, Counter]:
