@@ -264,6 +264,9 @@ def test_ctrl_c_stops_a_two_worker_batch_at_once(tmp_path):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         start_new_session=True,
+        # Ctrl-C as a terminal delivers it: a suite started in the background of a script
+        # inherits an ignored SIGINT, and the batch then rightly ignores it too
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         deadline = time.monotonic() + 120
