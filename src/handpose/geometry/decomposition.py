@@ -441,10 +441,11 @@ def _follow(
                 last, shown = time.perf_counter(), step
 
 
-def convex_piece(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+def convex_piece(points: np.ndarray, min_volume: float | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """(vertices, outward-wound faces) of the convex hull of points, or None for a sliver.
 
-    Slivers (volume below ``tol.piece_volume`` of the unit extent, or flat) are dropped.
+    Slivers (volume at most ``min_volume``, default ``tol.piece_volume`` of the unit extent,
+    or flat) are dropped.
     """
     from scipy.spatial import ConvexHull, QhullError
 
@@ -452,7 +453,7 @@ def convex_piece(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         hull = ConvexHull(points)
     except (QhullError, ValueError):
         return None
-    if hull.volume <= tol.piece_volume:
+    if hull.volume <= (tol.piece_volume if min_volume is None else min_volume):
         return None
     used = np.unique(hull.simplices)
     vertices = points[used]

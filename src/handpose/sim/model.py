@@ -98,22 +98,9 @@ def _clip(points: np.ndarray, a: np.ndarray, b: float) -> np.ndarray:
 
 def _convex(points: np.ndarray, min_volume: float) -> tuple[np.ndarray, np.ndarray] | None:
     """(vertices, outward-wound faces) of the hull of points, or None when its volume is below min_volume."""
-    from scipy.spatial import ConvexHull, QhullError
+    from handpose.geometry.decomposition import convex_piece
 
-    try:
-        hull = ConvexHull(points)
-    except (QhullError, ValueError):  # flat or too few points: no volume
-        return None
-    if hull.volume <= min_volume:
-        return None
-    used = np.unique(hull.simplices)
-    vertices = points[used]
-    faces = np.searchsorted(used, hull.simplices)
-    tri = vertices[faces]
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    inward = np.einsum("ij,ij->i", normal, tri[:, 0] - vertices.mean(axis=0)) < 0
-    faces[inward] = faces[inward][:, ::-1]
-    return vertices, faces.astype(np.int64)
+    return convex_piece(points, min_volume)
 
 
 def _meets(vertices: np.ndarray, A: np.ndarray, b: np.ndarray) -> bool:
