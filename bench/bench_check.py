@@ -22,7 +22,7 @@ Run: ``make bench`` or ``.venv/bin/python bench/bench_check.py [--grid shipped,p
    - the friction optimum without margins (S = 1, FN = 0),
    - the previous default: a squeeze of one weight per finger, S = 2, no pushes,
    - the friction optimum with the default margins (what ``handpose solve --mu`` plans:
-     pushes of 0.3 M g, S = 1.75, no fixed squeeze).
+     pushes of 0.3 M g, S = inputs.DEFAULT_MARGIN, no fixed squeeze).
 
 The machine is shared: the seconds vary with its load (the ratios, measured alternately in
 the same process, less so).

@@ -14,7 +14,9 @@ the previous default (S = 2, a squeeze FN = M g per finger, no pushes), and runs
    horizontal diagonals, mu -30 %, mass +40 %): the reserve;
 4. with ``--plans``: the top-5 grasps ``handpose plan`` returns with the hand, each checked
    in the hand (nine cases), their costs and spread;
-5. with ``--responses``: how well each response model predicts the change of the pad
+5. with ``--bounds``: the least V with which the model holds the harder pushes (0.45 M g,
+   S = 1) or the rest state under mu -30 % (S = 1 / 0.7) at all, against 0.6 x today's V;
+6. with ``--responses``: how well each response model predicts the change of the pad
    forces MuJoCo measures under each of the six pushes (|predicted - measured| / |measured|),
    the minimum-norm one and the stiffness-weighted one, in the hand at the default S.
 
@@ -267,6 +269,39 @@ def responses() -> None:
         print(f"{'all':<9} {cells[0]:<28} {cells[1]:<28}")
 
 
+def bounds() -> None:
+    """The least V the model needs to hold the harder cases at all, against the V target.
+
+    The least V holding pushes of 0.45 M g along the six axes with the exact friction cone
+    (S = 1) is a lower bound of the V of any forces that hold those pushes in the model, at
+    any margin S >= 1 and any push floor; likewise S = 1 / 0.7 with 0.3 M g pushes for the
+    rest state under mu -30 %. Where it exceeds 0.6 x today's V, no setting of the model
+    meets both targets (V <= 0.6 x today's, and holding the harder cases).
+    """
+    print("\n== lower bounds: the least V [N^2] with which the model holds the harder cases at all")
+    print("   today: S 2, FN = M g, no push (points); target: 0.6 x today's")
+    print(
+        "   push 0.45: pushes of 0.45 M g on the six axes, S 1 (the exact cone); mu -30 %: 0.3 M g, S 1/0.7"
+    )
+    head = f"{'object':<9} {'fingers':<8} {'today':>8} {'target':>8} {'push 0.45':>10} {'ratio':>6}"
+    print(head + f" {'mu -30 %':>9} {'ratio':>6}")
+    from handpose.geometry.objects import load_object
+
+    for obj in SHIPPED:
+        today = solve(
+            Scene(object=obj, hand="none", **settings_of(None), min_normal=load_object(obj).mass * 9.81)
+        )
+        V0 = today.posture.cost
+        for hand in HANDS:
+            cells = []
+            for push, margin in ((0.45, 1.0), (PUSH, 1.0 / 0.7)):
+                sol = solve(Scene(object=obj, hand=hand, mu=MU, margin=margin, push=push, min_normal=0.0))
+                V = sol.posture.cost if sol.posture.feasible and (hand == "none" or sol.realized) else None
+                cells.append(f"{V:10.3f} {V / V0:6.2f}" if V is not None else f"{'none':>10} {'':>6}")
+            name = "hand" if hand != "none" else "points"
+            print(f"{obj:<9} {name:<8} {V0:8.3f} {0.6 * V0:8.3f} {cells[0]} {cells[1][1:]}", flush=True)
+
+
 def _spread(e: list[float]) -> str:
     import numpy as np
 
@@ -282,6 +317,7 @@ def main() -> None:
     parser.add_argument("--plans-only", action="store_true", help="only plan (at each S and the first floor)")
     parser.add_argument("--top", type=int, default=5)
     parser.add_argument("--responses", action="store_true", help="only measure the response models")
+    parser.add_argument("--bounds", action="store_true", help="only the model's lower bounds of V")
     args = parser.parse_args()
     margins = [float(m) for m in args.margins.split(",")]
     floors = [float(d) for d in args.floors.split(",")]
@@ -289,6 +325,10 @@ def main() -> None:
     t = time.perf_counter()
     if args.responses:
         responses()
+        return
+    if args.bounds:
+        bounds()
+        print(f"\n({time.perf_counter() - t:.0f} s)")
         return
     if not args.plans_only:
         rows = shipped(margins, floors)

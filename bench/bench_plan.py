@@ -1,8 +1,9 @@
 """Benchmark grasp planning: speed per stage and quality against exhaustive and random search.
 
 Run: ``make bench`` or ``.venv/bin/python bench/bench_plan.py [--quick] [--no-exhaustive] [--hand
-NAME] [--objects A,B,PATH@SCALE] [--seed N]``. On the shipped objects, with the pipeline's defaults (mu 0.5,
-S = 1.75, FN = 0, pushes 0.3 Mg; the plan at seed N, default the planner's), it prints
+NAME] [--objects A,B,PATH@SCALE] [--seed N | --seeds 0,1,2]``. On the shipped objects, with the pipeline's
+defaults (mu 0.5, S = inputs.DEFAULT_MARGIN, FN = 0, pushes 0.3 Mg; the plan at seed N, default the
+planner's), it prints
 
 0. with ``--speed [PYBULLET_DATA]``: the plan against one solve of the same scene (the
    plan's top-1 contacts), with the Allegro hand and without, in one warm process (each
@@ -23,7 +24,9 @@ S = 1.75, FN = 0, pushes 0.3 Mg; the plan at seed N, default the planner's), it 
      hand, realized): the plan's top-1 must be the best of its own set (ratio ~1);
    - random: a plain uniform-random sampler (three points uniform over the hull's area,
      no opposition, no refinement) given 10x the candidates, screened, optimized and
-     realized the same way: the plan's top-1 must be no worse (ratio <= 1).
+     realized the same way: the plan's top-1 must be no worse (ratio <= 1);
+   - with ``--seeds``: only the random ratio, at each plan seed (the random search run
+     once), with its median and how many seeds meet it.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import math
 import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -166,6 +170,52 @@ def speed(data: str | None) -> None:
     )
 
 
+def seeds_quality() -> None:
+    """``--seeds 0,1,2 [--objects ...] [--hand H]``: top-1 / random 10x at each plan seed.
+
+    The random search (seed 1, as in the table) is run once per object and hand; the plan
+    at every seed. Prints the ratios, their median and how many are at most 1.
+    """
+    from handpose.io.scene import Scene
+    from handpose.planning.planner import default_candidates, plan
+
+    seeds = [int(x) for x in sys.argv[sys.argv.index("--seeds") + 1].split(",")]
+    objects = list(SHIPPED)
+    if "--objects" in sys.argv:
+        objects = sys.argv[sys.argv.index("--objects") + 1].split(",")
+    hands = ("none", "allegro_right")
+    if "--hand" in sys.argv:
+        hands = (sys.argv[sys.argv.index("--hand") + 1],)
+    print(f"top-1 / random 10x at plan seeds {seeds} (<= 1: met)")
+    met = total = 0
+    for name in objects:
+        for hand in hands:
+            path, _, scale = name.partition("@")
+            scene = Scene(object=path, scale=float(scale) if scale else None, hand=hand, mu=MU)
+            ratios, times, rand = [], [], None
+            for seed in seeds:
+                t = time.perf_counter()
+                result = plan(scene, seed=seed)
+                times.append(time.perf_counter() - t)
+                if rand is None:
+                    obj = result.object
+                    rand = best_of(obj, scene, random_sets(obj, 10 * default_candidates(hand), 1), False)[0]
+                top1 = result.grasps[0].posture.cost if result.grasps else math.inf
+                ratios.append(
+                    top1 / rand if math.isfinite(rand) else (0.0 if math.isfinite(top1) else math.inf)
+                )
+            ok = sum(r <= 1 for r in ratios)
+            met, total = met + ok, total + len(ratios)
+            median, seconds = float(np.median(ratios)), float(np.median(times))
+            print(
+                f"{Path(path).name:<12} {hand:<14} "
+                + " ".join(f"{r:6.3f}" for r in ratios)
+                + f"   median {median:.3f}  met {ok}/{len(ratios)}  plan {seconds:.2f} s",
+                flush=True,
+            )
+    print(f"met {met}/{total}")
+
+
 def main() -> None:
     """Run and print the figures."""
     if "-h" in sys.argv or "--help" in sys.argv:
@@ -179,6 +229,9 @@ def main() -> None:
     from handpose.io.scene import Scene
     from handpose.planning.planner import default_candidates, plan
 
+    if "--seeds" in sys.argv:
+        seeds_quality()
+        return
     quick = "--quick" in sys.argv
     exhaustive = "--no-exhaustive" not in sys.argv  # every screened candidate exact: minutes per object
     objects = SHIPPED[:2] if quick else SHIPPED

@@ -34,8 +34,10 @@ DEFAULT_MU = 0.5
 # forces that hold pushes of 0.3 M g along the six world axes (the check's pushes) within
 # cones narrowed by a friction safety factor S, and no fixed squeeze. S is the smallest
 # value of the grid in bench/bench_least_force.py with which every shipped grasp and every
-# top-5 planned one held in all nine simulated cases (docs/friction.md, "Margins").
-DEFAULT_MARGIN = 1.75
+# top-5 planned one held in all nine simulated cases and the 12 harder cases held at least
+# as often as with the previous squeeze (FN = M g, S 2), in the hand and with point fingers
+# (docs/friction.md, "Margins"; S 1.75 and 1.8 held fewer of them with point fingers).
+DEFAULT_MARGIN = 1.85
 DEFAULT_MIN_NORMAL_WEIGHTS = 0.0  # [Mg] per contact
 DEFAULT_PUSH = 0.3  # [Mg] pushes along the six world axes the forces must hold (the check's)
 # the least normal force of every contact under each push, as a share delta of its weight share:

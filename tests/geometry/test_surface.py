@@ -124,3 +124,52 @@ def test_lines_enter_the_hull_where_a_finger_pushing_along_them_touches():
     assert np.allclose(points[:2], [[-0.03, 0.0, 0.0], [0.0, 0.01, 0.05]])
     assert np.allclose(normals[:2], [[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     assert np.isnan(points[2]).all() and np.isnan(normals[2]).all()
+
+
+def _slotted(surface: str = "mesh"):
+    """A 60 x 40 x 20 mm block with two walls leaving a 10 mm slot on top (a 12 mm tip does not fit in it)."""
+    base = trimesh.creation.box(extents=(0.06, 0.04, 0.02))
+    walls = [trimesh.creation.box(extents=(0.025, 0.04, 0.03)) for _ in range(2)]
+    walls[0].apply_translation([-0.0175, 0, 0.025])
+    walls[1].apply_translation([0.0175, 0, 0.025])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return object_from_mesh(trimesh.util.concatenate([base, *walls]), mass=0.1, surface=surface)
+
+
+def test_with_a_tip_fit_samples_come_only_from_facets_where_the_tip_fits():
+    """On the slotted block, a 12 mm tip: no sample in the slot, every sample's facet fits at its centroid.
+
+    The facet of each sample is found by trimesh's own nearest-point query, and the fit at
+    its centroid by the exact per-contact test (TipFit), independently of the cache.
+    """
+    obj = _slotted()
+    fits = TipFit(obj, 0.012)
+    surface = Surface(obj, fits)
+    p, n = surface.sample(np.random.default_rng(3), 300)
+    assert p.shape == (300, 3) and n.shape == (300, 3)
+    _, _, facets = trimesh.proximity.closest_point(surface.mesh, p)
+    for f in np.unique(facets):
+        centroid = surface.vertices[surface.faces[f]].mean(axis=0)
+        assert fits(centroid[None], surface.normals[f][None])
+
+    def in_slot(q):  # its floor and its walls' inner faces
+        return (np.abs(q[:, 0]) <= 0.005 + 1e-9) & (q[:, 2] >= 0.01 - 1e-9) & (q[:, 2] < 0.04 - 1e-9)
+
+    assert not in_slot(p).any()
+    plain, _ = Surface(obj).sample(np.random.default_rng(3), 3000)  # without the fit: the slot is sampled
+    assert in_slot(plain).sum() > 30
+
+
+def test_points_moved_onto_fitting_facets_stay_on_the_surface_within_a_tip_radius():
+    """onto_fitting: projected onto the real surface, then moved by at most the tip radius inside a facet."""
+    obj = _slotted()
+    surface = Surface(obj, TipFit(obj, 0.004))
+    rng = np.random.default_rng(4)
+    p, n = surface.sample(rng, 200)
+    requested = p + 0.003 * rng.normal(size=p.shape)
+    moved = surface.onto_fitting(requested)
+    _, distances, _ = trimesh.proximity.closest_point(surface.mesh, moved)
+    assert np.max(distances) < 1e-9
+    projected = surface.project(requested).positions
+    assert np.max(np.linalg.norm(moved - projected, axis=1)) <= 0.004 + 1e-12

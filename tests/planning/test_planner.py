@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -130,20 +131,32 @@ def test_the_json_has_the_plan_fields(tmp_path):
     assert "rank" in r.stdout or doc["grasps"]
 
 
-def test_a_planted_best_face_pair_is_found():
-    """A 5 x 18 x 18 cm box: only the 5 cm faces fit between the Allegro's thumb and fingers.
+def test_a_plate_is_held_on_its_faces_and_more_cheaply_than_a_plain_pinch():
+    """A 5 x 18 x 18 cm plate in the Allegro hand: every contact on a face, the thumb on a broad one.
 
-    Every grasp found holds it across that pair (thumb on one face, fingers on the other).
+    Only the 5 cm faces fit between the thumb and the fingers across the plate; with cradles
+    (issue 18) the plate may also rest on two fingers under a narrow side face, the thumb
+    on a broad face. Either way each grasp has a contact on a broad (+-X) face, every
+    contact lies on a face, and the best costs less than a plain pinch across the plate
+    at its centre (thumb and two fingers 4 cm apart, solved by the pipeline: 13.1 N^2).
     """
     box = trimesh.creation.box(extents=(0.05, 0.18, 0.18))
     path = "/tmp/handpose-test-plate.stl"
     box.export(path)
-    result = plan(Scene(object=path, hand="allegro_right", mass=0.3), top=3, candidates=200)
+    scene = Scene(object=path, hand="allegro_right", mass=0.3, mu=0.5)
+    result = plan(scene, top=3, candidates=200)
     assert result.grasps
+    half = np.array([0.025, 0.09, 0.09])
     for sol in result.grasps:
-        x = np.asarray(sol.contacts.positions)[:, 0]
-        np.testing.assert_allclose(np.abs(x), 0.025, atol=1e-9)  # every contact on a +-X face
-        assert x.min() < 0 < x.max()  # across the pair
+        P = np.asarray(sol.contacts.positions)
+        on_face = np.isclose(np.abs(P), half, atol=1e-9).any(axis=1)
+        assert on_face.all()
+        assert np.isclose(np.abs(P[:, 0]), 0.025, atol=1e-9).any()  # a broad face
+    pinch = solve(
+        dataclasses.replace(scene, contacts=np.array([[-0.025, 0, 0], [0.025, 0.02, 0], [0.025, -0.02, 0]]))
+    )
+    assert pinch.realized
+    assert result.grasps[0].posture.cost <= pinch.posture.cost
 
 
 @pytest.mark.parametrize(
@@ -231,8 +244,8 @@ def domino_plan_json(tmp_path_factory):
     args = ["plan", "--object", str(folder / "domino.stl"), "--hand", "allegro_right", "--top", "3"]
     args += ["--candidates", "240", "--json", str(out), "--quiet"] + (["--check"] if _has_sim() else [])
     # planned as before pushes (S 2, a squeeze of M g = 0.0804 N, no pushes), asked for: at the
-    # default S 1.75 with 0.3 M g pushes, two of the domino's three grasps lose the thumb under
-    # one push in the check (the verdicts still reproduce; this test wants grasps that hold)
+    # defaults (S 1.85, 0.3 M g pushes) 240 candidates give one reachable grasp (it holds 9/9;
+    # at S 1.75 two of three lost the thumb under a push), and this test wants several
     args += ["--margin", "2", "--min-normal", "0.0804", "--push", "0"]
     r = run_cli(*args, timeout=600)
     assert r.returncode == 0, r.stderr
@@ -626,10 +639,11 @@ def test_balanced_samples_without_a_hand_include_cradles():
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_box_plan_without_a_hand_beats_the_random_search(seed):
-    """The box without a hand: no worse than 4000 uniform-random triples (best 4.866 N^2; issue 18).
+    """The box without a hand: no worse than 4000 uniform-random triples (best 7.048 N^2; issue 18).
 
-    bench/bench_plan.py --no-exhaustive --hand none --objects box measures that best; the
-    plan found 6.16 / 6.01 at seeds 0 / 1 before the cradle samples.
+    bench/bench_plan.py --no-exhaustive --hand none --objects box measures that best (at the
+    default S 1.85; 4.866 at S 1.75, where the plan found 6.16 / 6.01 at seeds 0 / 1 before
+    the cradle samples).
     """
     result = plan(Scene(object="box", hand="none", mu=0.5), top=1, seed=seed)
-    assert result.grasps[0].posture.cost <= 4.866
+    assert result.grasps[0].posture.cost <= 7.048

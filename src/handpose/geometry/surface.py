@@ -16,11 +16,12 @@ import numpy as np
 from handpose.geometry.objects import RigidObject
 from handpose.tolerances import tol
 
-__all__ = ["EXIT_BLOCK", "PATCH", "PATCH_ANGLE", "Projection", "Surface", "TipFit"]
+__all__ = ["EXIT_BLOCK", "FIT_ROUNDS", "PATCH", "PATCH_ANGLE", "Projection", "Surface", "TipFit"]
 
 EXIT_BLOCK = 1 << 21  # ray-facet pairs per block of the hull's ray casting (16 MB per array)
 PATCH = 0.25  # [tip radii] on the real surface, a pad rests on the surface this far around its contact ...
 PATCH_ANGLE = math.radians(35.0)  # ... whose normals are within this of the contact's (not a rim or an edge)
+FIT_ROUNDS = 4  # rounds of rejection sampling where a fingertip must fit (see Surface.sample)
 
 
 class Projection:
@@ -44,9 +45,11 @@ class Projection:
 class Surface:
     """The touched surface (the hull, or the real mesh) of an object, for sampling and ray casting."""
 
-    def __init__(self, obj: RigidObject):
+    def __init__(self, obj: RigidObject, fits: TipFit | None = None):
         import trimesh
 
+        self.fits = fits  # when given, sample() draws only from facets where a fingertip fits and rests
+        self._fit_cache: np.ndarray | None = None  # per facet: -1 untested, 0 no, 1 fits (see facet_fits)
         self.on_hull = obj.on_hull
         self.size = obj.size
         geometry = obj.touched_geometry
@@ -64,12 +67,69 @@ class Surface:
     def sample(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(points (k, 3), their facets' normals (k, 3)), uniform over the area.
 
-        :func:`trimesh.sample.sample_surface`, drawing from ``rng``.
+        :func:`trimesh.sample.sample_surface`, drawing from ``rng``. With ``fits``, uniform
+        over the facets where a fingertip fits and rests at the centroid (rejection, in at
+        most ``FIT_ROUNDS`` rounds; each facet is tested once, when first drawn). A
+        proposal: the planner still tests every contact it keeps. Should a mesh offer too
+        few such facets, the rest are plain samples.
         """
+        if self.fits is None or k <= 0:
+            return self._uniform(rng, max(k, 0))
+        kept_p, kept_n, found, rate = [], [], 0, 0.5
+        for _ in range(FIT_ROUNDS):
+            if found >= k:
+                break
+            draw = max(8, int(math.ceil(1.25 * (k - found) / max(rate, 0.05))))
+            points, facets = self._draw(rng, draw)
+            ok = self.facet_fits(facets)
+            rate = max(float(ok.mean()), 1.0 / draw)
+            kept_p.append(points[ok])
+            kept_n.append(self.normals[facets[ok]])
+            found += int(ok.sum())
+        if found < k:
+            p, n = self._uniform(rng, k - found)
+            kept_p.append(p)
+            kept_n.append(n)
+        return np.concatenate(kept_p)[:k], np.concatenate(kept_n)[:k]
+
+    def facet_fits(self, facets: np.ndarray) -> np.ndarray:
+        """(m,) bool: whether a fingertip fits and rests at each facet's centroid (cached per facet)."""
+        assert self.fits is not None
+        if self._fit_cache is None:
+            self._fit_cache = np.full(len(self.faces), -1, dtype=np.int8)
+        cache = self._fit_cache
+        for f in np.unique(facets[cache[facets] < 0]):
+            centroid = self.vertices[self.faces[f]].mean(axis=0)
+            cache[f] = int(self.fits.at(centroid, self.normals[f]))
+        return cache[facets] == 1
+
+    def onto_fitting(self, points: np.ndarray) -> np.ndarray:
+        """(m, 3) points projected onto the surface and, where their facet fits a tip, moved into it.
+
+        A projected point often lies on an edge, where the pad does not rest; on a facet
+        where a tip fits at the centroid (:meth:`facet_fits`) it moves towards the centroid
+        by up to the tip radius (to the centroid on a facet smaller than the tip).
+        """
+        projection = self.project(points)
+        moved = projection.positions.copy()
+        facets = projection.facets
+        ok = self.facet_fits(facets)
+        centroid = self.vertices[self.faces[facets[ok]]].mean(axis=1)
+        step = centroid - moved[ok]
+        length = np.linalg.norm(step, axis=1, keepdims=True)
+        assert self.fits is not None
+        moved[ok] += step * np.minimum(1.0, self.fits.radius / np.maximum(length, 1e-12))
+        return moved
+
+    def _draw(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
         import trimesh
 
         points, facets = trimesh.sample.sample_surface(self.mesh, k, seed=rng)
-        return np.asarray(points, dtype=float), self.normals[facets]
+        return np.asarray(points, dtype=float), np.asarray(facets, dtype=np.int64)
+
+    def _uniform(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
+        points, facets = self._draw(rng, k)
+        return points, self.normals[facets]
 
     def project(self, points: np.ndarray) -> Projection:
         """The nearest points of the touched surface to ``points`` (m, 3), in one query.
@@ -209,18 +269,21 @@ class TipFit:
 
     def __call__(self, positions: np.ndarray, normals: np.ndarray) -> bool:
         """Whether the tip fits and rests at every contact (positions, normals: (n, 3))."""
+        return all(self.at(p, n) for p, n in zip(np.asarray(positions), np.asarray(normals)))
+
+    def at(self, p: np.ndarray, n: np.ndarray) -> bool:
+        """Whether the tip fits and rests at one contact (p, n: (3,))."""
         from handpose.geometry.collision import point_distance
 
         r = self.radius
+        if point_distance(self.mesh, p + r * n)[0] < (1.0 - tol.tip_fit) * r:
+            return False
+        t1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        t1 /= np.linalg.norm(t1)
+        t2 = np.cross(n, t1)
         cos_limit = math.cos(PATCH_ANGLE)
-        for p, n in zip(np.asarray(positions), np.asarray(normals)):
-            if point_distance(self.mesh, p + r * n)[0] < (1.0 - tol.tip_fit) * r:
+        for t in (t1, -t1, t2, -t2):
+            _, face = point_distance(self.mesh, p + PATCH * r * t)
+            if 0 <= face < len(self.normals) and self.normals[face] @ n < cos_limit:
                 return False
-            t1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-            t1 /= np.linalg.norm(t1)
-            t2 = np.cross(n, t1)
-            for t in (t1, -t1, t2, -t2):
-                _, face = point_distance(self.mesh, p + PATCH * r * t)
-                if 0 <= face < len(self.normals) and self.normals[face] @ n < cos_limit:
-                    return False
         return True

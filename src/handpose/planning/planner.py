@@ -19,7 +19,10 @@ runs the stages on one table of candidates (:class:`Candidates`):
    where its force balances them): the grasps that rest on the fingers (two on one face of
    a box and one on a neighbouring face), the cheapest where they hold the pushes, and too
    rare among random triples to be found by them (the balance is two equations on the
-   contacts). Each is screened at its own posture too.
+   contacts); most of them are cradles (:func:`_cradles`). Each is screened at its own
+   posture too. On a real mesh every point is drawn from facets where a fingertip fits
+   (:meth:`handpose.geometry.surface.Surface.sample`), offset fingers are moved onto such
+   facets (:func:`_onto`), and without a hand the mix is ``MESH_SHARES``.
 2. **Screen** every candidate at once: the contacts projected in one batched query
    (:meth:`handpose.geometry.surface.Surface.project`), then the least cost over a coarse
    set of postures, one batched cone program for all
@@ -113,8 +116,15 @@ CLUSTER_SHARE = 0.2  # ... three fingers on one side (resting on them) ...
 BALANCED_SHARE = 0.2  # ... sets in equilibrium without a squeeze (see _balanced) ...; the rest oppose
 BALANCE_SHARE = (0.2, 0.7)  # [Mg] the first force of a balanced sample, uniform within
 CRADLE_SHARE = 0.5  # ... half of them, without a hand, with the second contact on the first's face ...
+HAND_CRADLE_SHARE = 0.75  # ... with a hand, this share of them, the second contact beside the first
 CRADLE_POOL = 8  # ... the farthest of this many points on it (see _cradles)
 BALANCED_TRIES = 8  # rounds of balanced tries at most (each tries 10x the sets still missing)
+# on a real mesh without a hand (the fingertip fit applies): shares (random, clustered, balanced; the
+# rest opposed) and the refinement's share. A tangent offset or a ray's exit there mostly lands where
+# no tip fits or rests; random triples and balanced sets hold the cheapest grasps (measured over five
+# seeds on seven pybullet meshes and checked on six more: docs/performance.md, "Plan quality")
+MESH_SHARES = (0.4, 0.0, 0.4)
+MESH_LOCAL_SHARE = 0.15
 LOCAL_SEEDS = 6  # best exact candidates refined locally ...
 LOCAL_SHARE = 0.3  # ... with this share of the candidate budget ...
 LOCAL_STEPS = (0.1, 0.04, 0.015)  # [object sizes] ... in rounds moving the contacts this far ...
@@ -351,7 +361,8 @@ class Planner:
         self.reach = hand_reach(self.hand) if self.hand is not None else None
         tip = self.reach.tip_radius if self.reach is not None else POINT_FINGER_RADIUS
         self.fits = None if self.obj.on_hull else TipFit(self.obj, tip)
-        self.surface = Surface(self.obj)
+        self.surface = Surface(self.obj, self.fits)  # on a real mesh, samples only where a tip fits
+        self.mesh_mix = self.fits is not None and self.hand is None  # the sample's mix: MESH_SHARES
         self.rng = np.random.default_rng(self.seed)
         self.table = Candidates()
         self.sampled = _Sampled()
@@ -391,7 +402,8 @@ class Planner:
     def first_count(self) -> int:
         """Candidates of the first sample (the rest refine around the best)."""
         n = self.candidates
-        return n - int(LOCAL_SHARE * n) if n > 2 * LOCAL_SEEDS else n
+        share = MESH_LOCAL_SHARE if self.mesh_mix else LOCAL_SHARE
+        return n - int(share * n) if n > 2 * LOCAL_SEEDS else n
 
     def sample(self, first: int) -> np.ndarray:
         """(k, 3, 3) the first contact sets: random, clustered, then opposed (k <= first)."""
@@ -401,10 +413,11 @@ class Planner:
         else:
             spread = (POINT_SPACING[0] * size, POINT_SPACING[1] * size)
         cone = math.atan(self.mu / self.margin)
-        _random(self.surface, int(RANDOM_SHARE * first), self.rng, self.sampled)
-        _clustered(self.surface, int(CLUSTER_SHARE * first), self.rng, spread, self.sampled)
+        shares = MESH_SHARES if self.mesh_mix else (RANDOM_SHARE, CLUSTER_SHARE, BALANCED_SHARE)
+        _random(self.surface, int(shares[0] * first), self.rng, self.sampled)
+        _clustered(self.surface, int(shares[1] * first), self.rng, spread, self.sampled)
         start = len(self.sampled.points)
-        wanted = start + int(BALANCED_SHARE * first)
+        wanted = start + int(shares[2] * first)
         for _ in range(BALANCED_TRIES):  # most tries have no balance: about one in ten is kept
             missing = wanted - len(self.sampled.points)
             if missing <= 0:
@@ -920,6 +933,7 @@ def _opposed(
         spacing = rng.uniform(*POINT_SPACING, size=k) * size
     t = _tangent(np.where(np.isfinite(nq), nq, n), rng)
     out.widths.append(width[np.isfinite(width)])
+    kept = []
     for i in range(k):
         if not math.isfinite(width[i]):  # the ray left through a hole of an open mesh
             continue
@@ -930,7 +944,22 @@ def _opposed(
             out.too_large += 1
             continue
         half = 0.5 * spacing[i] * t[i]
-        out.points.append(np.array([p[i], q[i] + half, q[i] - half]))
+        kept.append(np.array([p[i], q[i] + half, q[i] - half]))
+    if kept:
+        out.points.extend(_onto(surface, np.array(kept)))
+
+
+def _onto(surface: Surface, sets: np.ndarray) -> np.ndarray:
+    """Contact sets (k, 3, 3) or points (k, 3) moved onto a real surface (unchanged on the hull).
+
+    On the real mesh (``surface.fits`` given) a finger offset along a tangent leaves a
+    curved or folded surface; its projection off an edge would carry the direction to the
+    point as its normal, where no fingertip rests. Here it is projected and moved off the
+    edge onto a facet where a tip fits (:meth:`handpose.geometry.surface.Surface.onto_fitting`).
+    """
+    if surface.fits is None or not len(sets):
+        return sets
+    return surface.onto_fitting(sets.reshape(-1, 3)).reshape(sets.shape)  # (k, 3, 3) or (k, 3)
 
 
 def _balanced(
@@ -957,7 +986,7 @@ def _balanced(
     p1, n1 = surface.sample(rng, k)
     if reach is not None:
         spacing = rng.uniform(*reach.spacing, size=k)
-        beside = surface.project(p1 + spacing[:, None] * _tangent(n1, rng))
+        beside = surface.project(_onto(surface, p1 + spacing[:, None] * _tangent(n1, rng)))
         p2, n2 = beside.positions, beside.normals
     else:
         p2, n2 = surface.sample(rng, k)
@@ -967,8 +996,7 @@ def _balanced(
     d1 = _tilt(-n1, cone * rng.random(k) ** 2, rng)
     d2 = _tilt(-n2, cone * rng.random(k) ** 2, rng)
     a = rng.uniform(*BALANCE_SHARE, size=k)
-    if reach is None:
-        _cradles(surface, com, p1, n1, p2, n2, d1, d2, u, a, rng, cone)
+    _cradles(surface, com, p1, n1, p2, n2, d1, d2, u, a, rng, cone, far=reach is None)
     p3, ok = _third_contact(surface, com, p1, d1, p2, d2, u, a, cone)
     if reach is not None:
         with np.errstate(invalid="ignore"):
@@ -991,8 +1019,12 @@ def _cradles(
     a: np.ndarray,
     rng: np.random.Generator,
     cone: float,
+    far: bool = True,
 ) -> None:
-    """Make ``CRADLE_SHARE`` of the balanced tries cradles (their arrays changed in place).
+    """Make ``CRADLE_SHARE`` (with a hand ``HAND_CRADLE_SHARE``) of the balanced tries cradles (in place).
+
+    ``far`` False (with a hand): p2 stays beside p1 where the fingers reach, and only the
+    tries whose p2 lies on p1's face become cradles.
 
     A cradle: p2 on p1's face away from it (the farthest of ``CRADLE_POOL`` points uniform
     over the area whose normal is within ``cone`` of n1; rows without one are left), both
@@ -1003,18 +1035,22 @@ def _cradles(
     posture ``u = a d1 + b d2 + c e3`` a unit vector. Two equations on the contacts: rare
     among uniform pairs, and the cheapest grasps of a box without a squeeze.
     """
-    m = int(CRADLE_SHARE * len(p1))
+    m = int((CRADLE_SHARE if far else HAND_CRADLE_SHARE) * len(p1))
     if m <= 0:
         return
-    q, nq = surface.sample(rng, m * CRADLE_POOL)
-    q, nq = q.reshape(m, CRADLE_POOL, 3), nq.reshape(m, CRADLE_POOL, 3)
-    rows = rng.choice(len(p1), size=m, replace=False)
-    parallel = np.einsum("ijk,ik->ij", nq, n1[rows]) >= math.cos(cone)
-    far = np.where(parallel, np.linalg.norm(q - p1[rows][:, None], axis=2), -1.0)
-    picked = np.flatnonzero(parallel.any(axis=1))
-    j = np.argmax(far[picked], axis=1)
-    rows = rows[picked]
-    p2[rows], n2[rows] = q[picked, j], nq[picked, j]
+    if far:
+        q, nq = surface.sample(rng, m * CRADLE_POOL)
+        q, nq = q.reshape(m, CRADLE_POOL, 3), nq.reshape(m, CRADLE_POOL, 3)
+        rows = rng.choice(len(p1), size=m, replace=False)
+        parallel = np.einsum("ijk,ik->ij", nq, n1[rows]) >= math.cos(cone)
+        distance = np.where(parallel, np.linalg.norm(q - p1[rows][:, None], axis=2), -1.0)
+        picked = np.flatnonzero(parallel.any(axis=1))
+        j = np.argmax(distance[picked], axis=1)
+        rows = rows[picked]
+        p2[rows], n2[rows] = q[picked, j], nq[picked, j]
+    else:
+        rows = rng.choice(len(p1), size=m, replace=False)
+        rows = rows[np.einsum("ij,ij->i", n2[rows], n1[rows]) >= math.cos(cone)]
     d2[rows] = _tilt(-n2[rows], cone * rng.random(len(rows)) ** 2, rng)
     _, n3 = surface.sample(rng, len(rows) * CRADLE_POOL)
     n3 = n3.reshape(len(rows), CRADLE_POOL, 3)
@@ -1132,7 +1168,8 @@ def _clustered(
     a = rng.uniform(math.pi / 3, math.pi, k)
     t3 = t1 * np.cos(a)[:, None] + t2 * np.sin(a)[:, None]
     d1, d2 = rng.uniform(*spread, size=k), rng.uniform(*spread, size=k)
-    out.points.extend(np.stack([p, p + d1[:, None] * t1, p + d2[:, None] * t3], axis=1))
+    sets = np.stack([p, p + d1[:, None] * t1, p + d2[:, None] * t3], axis=1)
+    out.points.extend(_onto(surface, sets))
 
 
 def cap_directions(u: np.ndarray, n: int, angle: float) -> np.ndarray:
