@@ -93,8 +93,12 @@ class Surface:
         return np.concatenate(kept_p)[:k], np.concatenate(kept_n)[:k]
 
     def facet_fits(self, facets: np.ndarray) -> np.ndarray:
-        """(m,) bool: whether a fingertip fits and rests at each facet's centroid (cached per facet)."""
-        assert self.fits is not None
+        """(m,) bool: whether a fingertip fits and rests at each facet's centroid (cached per facet).
+
+        Without ``fits`` every facet counts as fitting (no fingertip restriction).
+        """
+        if self.fits is None:
+            return np.ones(len(facets), dtype=bool)
         if self._fit_cache is None:
             self._fit_cache = np.full(len(self.faces), -1, dtype=np.int8)
         cache = self._fit_cache
@@ -112,12 +116,13 @@ class Surface:
         """
         projection = self.project(points)
         moved = projection.positions.copy()
+        if self.fits is None:  # no fingertip to fit: the projection
+            return moved
         facets = projection.facets
         ok = self.facet_fits(facets)
         centroid = self.vertices[self.faces[facets[ok]]].mean(axis=1)
         step = centroid - moved[ok]
         length = np.linalg.norm(step, axis=1, keepdims=True)
-        assert self.fits is not None
         moved[ok] += step * np.minimum(1.0, self.fits.radius / np.maximum(length, 1e-12))
         return moved
 
